@@ -1,0 +1,1 @@
+"""Validation metrics, rainflow load spectra, force-speed maps, classification, figures."""

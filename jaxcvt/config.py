@@ -1,0 +1,371 @@
+"""The parameter file: TOML read into typed, validated, frozen objects in SI units.
+
+Every machine-specific number comes from here. The file is strict:
+
+* an unknown key, a missing key, a wrong type or a value outside its physical range
+  raises :class:`~jaxcvt.errors.ConfigError` naming the file and the dotted key;
+* a key whose value is not SI carries its unit in its name (``p_max_bar``,
+  ``omega_u1_max_rpm``, ``D_u1_cc``); the value is converted to SI once, here, through
+  :mod:`jaxcvt.units`, and the attribute drops the suffix (``p_max`` in Pa).
+
+Each section is a frozen dataclass. A field's metadata holds its unit (``unit``), its
+inclusive range in the file's unit (``lo``, ``hi``) and a one-line description. A field
+without a default is required. A section whose class has a default factory may be left
+out of the file.
+
+The table-shaping sections (model-notes section 9: transmission, hydrostatic, limits,
+grid, and the driveline ratios the tables store) are hashed by :meth:`Params.tables_digest`
+together with the nets' weights; estimation-only sections do not invalidate tables.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import tomllib
+import types
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, get_args, get_origin
+
+from jaxcvt import units
+from jaxcvt.errors import ConfigError
+
+__all__ = [
+    "DEFAULT_PARAMS_PATH",
+    "Driveline",
+    "Engine",
+    "Grid",
+    "Hydrostatic",
+    "Limits",
+    "Machine",
+    "Params",
+    "Stage",
+    "Transmission",
+    "UnitLosses",
+    "load_params",
+    "load_params_text",
+    "param",
+]
+
+#: The shipped default machine (a T7.315-class tractor; every number sourced or "estimate").
+DEFAULT_PARAMS_PATH = Path(__file__).resolve().parent.parent / "tables" / "default.toml"
+
+# Suffix that a TOML key carries for each non-SI unit.
+_SUFFIX = {
+    "rpm": "rpm",
+    "bar": "bar",
+    "MPa": "MPa",
+    "cc": "cc",
+    "km/h": "kmh",
+    "l/h": "lph",
+    "degC": "degC",
+    "kN": "kN",
+    "kW": "kW",
+}
+
+
+def param(
+    *,
+    unit: str = "",
+    lo: float | None = None,
+    hi: float | None = None,
+    doc: str = "",
+    default: Any = dataclasses.MISSING,
+    default_factory: Any = dataclasses.MISSING,
+) -> Any:
+    """Declare a parameter-file field: its unit in the file, its inclusive range, a description."""
+    meta = {"unit": unit, "lo": lo, "hi": hi, "doc": doc}
+    if default_factory is not dataclasses.MISSING:
+        return field(default_factory=default_factory, metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+def toml_key(f: dataclasses.Field[Any]) -> str:
+    """The key a field has in the TOML file (its name plus the unit suffix, if not SI)."""
+    unit = f.metadata.get("unit", "")
+    return f"{f.name}_{_SUFFIX[unit]}" if unit in _SUFFIX else f.name
+
+
+# --------------------------------------------------------------------------- sections
+
+
+@dataclass(frozen=True, kw_only=True)
+class Machine:
+    """What the machine is; free text, not used by the physics."""
+
+    name: str = param(doc="human-readable machine name")
+    description: str = param(default="", doc="free text: where the numbers come from")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Engine:
+    """Engine full-load curve and idle speeds (model-notes section 6)."""
+
+    full_load_speed: tuple[float, ...] = param(unit="rpm", lo=300.0, hi=4000.0, doc="full-load curve speeds")
+    full_load_torque: tuple[float, ...] = param(lo=0.0, hi=20000.0, doc="full-load torque at those speeds, N m")
+    low_idle: float = param(unit="rpm", lo=300.0, hi=1500.0, doc="low idle speed")
+    high_idle: float = param(unit="rpm", lo=1000.0, hi=4000.0, doc="high idle speed")
+    P_max: float = param(unit="kW", lo=1.0, hi=2000.0, doc="maximum power")
+
+
+@dataclass(frozen=True, kw_only=True)
+class UnitLosses:
+    """Coefficients of the loss model that generates one unit's synthetic efficiency map.
+
+    The map generator in :mod:`jaxcvt.hydro.maps` documents the formulas; these are the
+    coefficients (Wilson / McCandlish-Dorey leakage and friction, model-notes section 4).
+    """
+
+    C_s: float = param(lo=0.0, hi=1e-6, doc="laminar leakage coefficient (-)")
+    C_st: float = param(default=0.0, lo=0.0, hi=1.0, doc="turbulent leakage coefficient (-)")
+    C_v: float = param(lo=0.0, hi=1e7, doc="viscous friction coefficient (-)")
+    C_f: float = param(lo=0.0, hi=0.5, doc="Coulomb friction coefficient (-)")
+    C_h: float = param(default=0.0, lo=0.0, hi=1.0, doc="hydrodynamic (speed-squared) loss coefficient (-)")
+    T_0: float = param(default=0.0, lo=0.0, hi=1.0, doc="constant drag torque as a fraction of D*p_max/2pi (-)")
+    V_r: float = param(default=0.0, lo=0.0, hi=5.0, doc="dead volume over displacement, compressibility (-)")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Hydrostatic:
+    """The hydrostatic unit pair U1 (variable) and U2 (fixed), their limits and map domains."""
+
+    D_u1: float = param(unit="cc", lo=1.0, hi=2000.0, doc="U1 full-stroke displacement per revolution")
+    D_u2: float = param(unit="cc", lo=1.0, hi=2000.0, doc="U2 displacement per revolution")
+    omega_u1_max: float = param(unit="rpm", lo=100.0, hi=10000.0, doc="U1 maximum speed")
+    omega_u2_max: float = param(unit="rpm", lo=100.0, hi=10000.0, doc="U2 maximum speed")
+    p_max: float = param(unit="bar", lo=10.0, hi=1000.0, doc="maximum HST pressure difference")
+    p_map_min: float = param(unit="bar", lo=0.0, hi=500.0, doc="lowest pressure of the efficiency maps")
+    x_map_min: float = param(lo=0.0, hi=1.0, doc="lowest displacement fraction of U1's map")
+    speed_map_min_fraction: float = param(lo=0.0, hi=1.0, doc="lowest map speed over the unit's maximum")
+    eta_map_floor: float = param(lo=0.0, hi=1.0, doc="map values below this are clipped to it and counted")
+    mu_oil: float = param(lo=1e-4, hi=1.0, doc="oil dynamic viscosity, Pa s")
+    beta_oil: float = param(lo=1e8, hi=1e10, doc="oil bulk modulus, Pa")
+    n_map: int = param(default=100, lo=4, hi=1000, doc="points per map axis")
+    u1_losses: UnitLosses = param(doc="loss-model coefficients of U1 (pump side)")
+    u2_losses: UnitLosses = param(doc="loss-model coefficients of U2 (motor side)")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Stage:
+    """One planetary output stage (model-notes section 2).
+
+    ``member`` is ``"carrier"`` or ``"sun"``; a sun output carries its own Willis ratio
+    ``tau = (w_r - w_c)/(w_m - w_c)``. ``k`` is the clutch-path ratio ``w_pin / w_member``:
+    given for the first stage; for later stages it is derived from synchronism at load
+    time by :mod:`jaxcvt.transmission` unless given (a given value that breaks synchronism
+    is an error there).
+    """
+
+    member: Literal["carrier", "sun"] = param(doc="output member of the planetary set")
+    lam_start: float = param(lo=-1.0, hi=1.0, doc="swash position at the start of the stage's sweep")
+    lam_end: float = param(lo=-1.0, hi=1.0, doc="swash position at the end of the sweep")
+    tau: float = param(default=math.nan, lo=-100.0, hi=100.0, doc="Willis ratio of a sun output (-)")
+    k: float = param(default=math.nan, lo=-100.0, hi=100.0, doc="clutch-path ratio w_pin/w_member (-)")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Transmission:
+    """Ordinary gear, planetary set and stages of the IHMCVT (seed Appendix A)."""
+
+    tau_OG: float = param(lo=-10.0, hi=10.0, doc="OG speed ratio w_u1/w_ice (A.1)")
+    eta_OG: float = param(lo=0.5, hi=1.0, doc="OG mechanical efficiency (A.4)")
+    tau_I: float = param(lo=-10.0, hi=10.0, doc="Willis ratio of ring and first sun (A.2)")
+    tau_RU2: float = param(lo=-10.0, hi=10.0, doc="U2 speed over ring speed")
+    eta_gw: float = param(lo=0.5, hi=1.0, doc="planetary mesh efficiency (A.10, A.11)")
+    planetary_losses: Literal["carrier-frame", "seed-literal"] = param(
+        default="carrier-frame", doc="mesh-loss bookkeeping (model-notes sections 8-9)"
+    )
+    stages: tuple[Stage, ...] = param(doc="output stages in shift order")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Driveline:
+    """Pinion to wheels (seed Eq. 5)."""
+
+    rear_axle_ratio: float = param(lo=1.0, hi=200.0, doc="pinion speed over rear wheel speed")
+    rolling_radius_rear: float = param(lo=0.2, hi=3.0, doc="rear rolling radius, m")
+    eta_m: float = param(lo=0.5, hi=1.0, doc="efficiency of one gear ratio, pinion to axles")
+    n_gears_2wd: int = param(lo=0, hi=10, doc="gear ratios from pinion to the driven axles in 2WD")
+    n_gears_4wd: int = param(lo=0, hi=10, doc="gear ratios from pinion to the driven axles in 4WD")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Limits:
+    """Limits of the seed's secondary feedback branches (Fig. A3) besides the HST's own."""
+
+    T_wheels_max: float = param(lo=1.0, hi=1e7, doc="maximum traction torque at the wheels, N m")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Grid:
+    """The (T_ice, omega_ice, lam) grid of the tables and the solver's stopping rule."""
+
+    T_ice_min: float = param(lo=-5000.0, hi=0.0, doc="lowest engine torque, N m (overrun below zero)")
+    T_ice_max: float = param(lo=1.0, hi=20000.0, doc="highest engine torque, N m")
+    n_T: int = param(lo=2, hi=10001, doc="engine-torque points")
+    omega_ice_min: float = param(unit="rpm", lo=100.0, hi=5000.0, doc="lowest engine speed")
+    omega_ice_max: float = param(unit="rpm", lo=200.0, hi=6000.0, doc="highest engine speed")
+    n_omega: int = param(lo=2, hi=10001, doc="engine-speed points")
+    n_lam_half: int = param(lo=1, hi=5000, doc="lam = (i - n)/n for i = 0..2n (n = 100 gives 201 points)")
+    omega_pin_step: float = param(unit="rpm", lo=0.01, hi=1000.0, doc="spacing of the inverse table's axis")
+    toll: float = param(lo=1e-14, hi=1e-2, doc="stopping tolerance: sum of relative changes")
+    max_iter: int = param(lo=1, hi=100000, doc="iteration cap")
+    batch_size: int = param(default=4096, lo=1, hi=10_000_000, doc="points per vmapped chunk")
+
+
+# --------------------------------------------------------------------------- top level
+
+
+@dataclass(frozen=True, kw_only=True)
+class Params:
+    """A whole parameter set, SI inside. Build with :func:`load_params`."""
+
+    machine: Machine
+    engine: Engine
+    hydrostatic: Hydrostatic
+    transmission: Transmission
+    driveline: Driveline
+    limits: Limits
+    grid: Grid
+    source: str = param(default="<string>", doc="file the parameters came from")
+    text: str = param(default="", doc="the full parameter file text")
+    raw: Mapping[str, Any] = param(default_factory=dict, doc="the parsed TOML as read")
+
+    #: Sections that shape the tables (model-notes section 9).
+    TABLE_SECTIONS: typing.ClassVar[tuple[str, ...]] = (
+        "transmission",
+        "hydrostatic",
+        "limits",
+        "grid",
+        "driveline",
+    )
+
+    def tables_digest(self, extra: bytes = b"") -> str:
+        """SHA-256 of the table-shaping sections (canonical JSON) and ``extra`` (the nets' weights)."""
+        shaping = {name: self.raw.get(name) for name in self.TABLE_SECTIONS}
+        h = hashlib.sha256(json.dumps(shaping, sort_keys=True, default=str).encode())
+        h.update(extra)
+        return h.hexdigest()
+
+    @property
+    def text_sha256(self) -> str:
+        return hashlib.sha256(self.text.encode()).hexdigest()
+
+
+_NON_PARAM_FIELDS = {"source", "text", "raw"}
+
+
+def _type_name(tp: Any) -> str:
+    return getattr(tp, "__name__", str(tp))
+
+
+def _check_scalar(value: Any, tp: Any, f: dataclasses.Field[Any], where: str, src: str) -> Any:
+    unit = f.metadata.get("unit", "")
+    lo, hi = f.metadata.get("lo"), f.metadata.get("hi")
+    origin = get_origin(tp)
+    if origin is Literal:
+        choices = get_args(tp)
+        if value not in choices:
+            raise ConfigError(f"{src}: key '{where}' must be one of {list(choices)}, got {value!r}")
+        return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{src}: key '{where}' must be true or false, got {value!r}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{src}: key '{where}' must be a string, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{src}: key '{where}' must be an integer, got {value!r}")
+    elif tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{src}: key '{where}' must be a number, got {value!r}")
+        value = float(value)
+        if math.isnan(value):
+            raise ConfigError(f"{src}: key '{where}' is NaN; give a number or leave the key out")
+    else:  # pragma: no cover - a programming error in a section class
+        raise TypeError(f"unsupported parameter type {tp!r} for {where}")
+    if (lo is not None and value < lo) or (hi is not None and value > hi):
+        u = f" {unit}" if unit else ""
+        raise ConfigError(
+            f"{src}: key '{where}' = {value}{u} is outside its physical range [{lo}, {hi}]{u}"
+            f" ({f.metadata.get('doc', '')}); fix the value"
+        )
+    return units.from_unit(value, unit) if unit else value
+
+
+def _build(cls: type, table: Any, where: str, src: str) -> Any:
+    if not isinstance(table, dict):
+        raise ConfigError(f"{src}: '{where}' must be a table ([{where}]), got {type(table).__name__}")
+    hints = typing.get_type_hints(cls)
+    kwargs: dict[str, Any] = {}
+    known: set[str] = set()
+    for f in dataclasses.fields(cls):
+        if f.name in _NON_PARAM_FIELDS:
+            continue
+        key = toml_key(f)
+        known.add(key)
+        dotted = f"{where}.{key}" if where else key
+        tp = hints[f.name]
+        if key not in table:
+            has_default = f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING
+            if has_default:
+                continue
+            unit = f.metadata.get("unit", "")
+            hint = f" (in {unit})" if unit else ""
+            raise ConfigError(
+                f"{src}: missing key '{dotted}'{hint}: {f.metadata.get('doc', '')}; add it to the file"
+            )
+        kwargs[f.name] = _convert(table[key], tp, f, dotted, src)
+    unknown = sorted(set(table) - known)
+    if unknown:
+        raise ConfigError(
+            f"{src}: unknown key(s) {', '.join(repr(f'{where}.{k}' if where else k) for k in unknown)}; "
+            f"known keys here: {', '.join(sorted(known))}"
+        )
+    return cls(**kwargs)
+
+
+def _convert(value: Any, tp: Any, f: dataclasses.Field[Any], where: str, src: str) -> Any:
+    origin = get_origin(tp)
+    if dataclasses.is_dataclass(tp):
+        return _build(tp, value, where, src)
+    if origin is tuple:
+        (item_tp, _ellipsis) = get_args(tp)
+        if not isinstance(value, list):
+            raise ConfigError(f"{src}: key '{where}' must be an array, got {value!r}")
+        if not value:
+            raise ConfigError(f"{src}: key '{where}' must not be empty")
+        return tuple(_convert(v, item_tp, f, f"{where}[{i}]", src) for i, v in enumerate(value))
+    if origin in (types.UnionType, typing.Union):  # pragma: no cover - not used by the sections yet
+        raise TypeError(f"unions are not supported for {where}")
+    return _check_scalar(value, tp, f, where, src)
+
+
+def load_params_text(text: str, source: str = "<string>") -> Params:
+    """Parse and validate parameter-file ``text``; ``source`` names it in errors."""
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{source}: not valid TOML: {exc}") from None
+    params = _build(Params, raw, "", source)
+    return dataclasses.replace(params, source=source, text=text, raw=raw)
+
+
+def load_params(path: str | Path | None = None) -> Params:
+    """Read a parameter file (default: ``tables/default.toml``)."""
+    p = Path(path) if path is not None else DEFAULT_PARAMS_PATH
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: parameter file not found; pass --params with an existing TOML file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{p}: cannot read the parameter file: {exc}") from None
+    return load_params_text(text, str(p))

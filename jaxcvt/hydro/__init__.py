@@ -1,0 +1,1 @@
+"""Hydrostatic units: synthetic efficiency maps, shallow nets, Levenberg-Marquardt training."""

@@ -1,0 +1,1 @@
+"""Grid, vectorised build, HDF5 store and inversion of the transmission tables."""

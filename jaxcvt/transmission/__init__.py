@@ -1,0 +1,1 @@
+"""Kinematics and statics of the OG, planetary set and HST; the per-point convergence loop."""
