@@ -44,6 +44,9 @@ __all__ = [
     "Limits",
     "Machine",
     "Params",
+    "Parasitic",
+    "PowerRegression",
+    "Prep",
     "Stage",
     "Transmission",
     "UnitLosses",
@@ -218,6 +221,49 @@ class Grid:
     batch_size: int = param(default=4096, lo=1, hi=10_000_000, doc="points per vmapped chunk")
 
 
+@dataclass(frozen=True, kw_only=True)
+class Prep:
+    """CAN-signal preprocessing (seed section 2.1.2; :mod:`jaxcvt.prep`, docs/prep.md). Estimation only."""
+
+    fs: float = param(lo=1.0, hi=10000.0, doc="output sample rate, Hz (seed: 100 Hz, the WFT rate)")
+    cutoff: float = param(lo=0.001, hi=1000.0, doc="Butterworth low-pass cutoff, Hz (seed: 1 Hz)")
+    filter_order: int = param(lo=1, hi=12, doc="Butterworth filter order (seed: 4)")
+    gap_max: float = param(unit="s", lo=0.001, hi=3600.0, doc="a longer gap between samples splits the record")
+    slow_hold_max: float = param(unit="s", lo=0.001, hi=86400.0, doc="how long a slow signal (fuel temperature) is held")
+    interp_continuous: Literal["cubic", "pchip", "linear"] = param(
+        default="cubic", doc="offline interpolation of continuous signals (seed: spline)"
+    )
+    omega_ice_min: float = param(unit="rpm", lo=0.0, hi=1000.0, doc="below this engine speed Eq. (4) is NaN")
+    V_th_min: float = param(unit="km/h", lo=0.0, hi=50.0, doc="below this wheel speed the slip (Eq. 7) is NaN")
+    v_th_source: Literal["ccvs1", "wbsd"] = param(doc="V_th: CCVS1 SPN 84 or ISOBUS WBSD SPN 1862")
+    v_grd_source: Literal["gbsd", "vds", "gnss"] = param(doc="V_grd: GBSD SPN 1859, VDS SPN 517 or a GNSS sidecar")
+    omega_pin_source: Literal["auto", "etc1", "wheel"] = param(
+        doc="pinion speed: ETC1 SPN 191, derived from V_th, or auto (ETC1 where the log has it)"
+    )
+    source_engine: int = param(lo=-1, hi=255, doc="source address of engine signals (-1: the busiest source)")
+    source_transmission: int = param(lo=-1, hi=255, doc="source address of ETC1 (-1: the busiest source)")
+    source_vehicle: int = param(lo=-1, hi=255, doc="source address of speeds, CM3, PTO (-1: the busiest source)")
+
+
+@dataclass(frozen=True, kw_only=True)
+class PowerRegression:
+    """One parasitic power absorption of Eq. (3): P = beta_0 + beta_1 (omega_ice - mu)/sigma (seed Table 4)."""
+
+    beta_0: float = param(lo=-1e6, hi=1e6, doc="intercept, W")
+    beta_1: float = param(lo=-1e6, hi=1e6, doc="slope per standard deviation of engine speed, W")
+    mu_omega: float = param(unit="rad/s", lo=0.0, hi=1000.0, doc="mean engine speed of the regression data")
+    sigma_omega: float = param(unit="rad/s", lo=1e-6, hi=1000.0, doc="standard deviation of that engine speed")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Parasitic:
+    """Power absorbed between flywheel and transmission (seed Eq. 3-4, Table 4). Estimation only."""
+
+    precharge: PowerRegression = param(doc="hydraulic pre-charge pumps P_p")
+    lube: PowerRegression = param(doc="lube circuit P_l")
+    cooling: PowerRegression = param(doc="cooling circuit P_c")
+
+
 # --------------------------------------------------------------------------- top level
 
 
@@ -232,6 +278,8 @@ class Params:
     driveline: Driveline
     limits: Limits
     grid: Grid
+    prep: Prep
+    parasitic: Parasitic
     source: str = param(default="<string>", doc="file the parameters came from")
     text: str = param(default="", doc="the full parameter file text")
     raw: Mapping[str, Any] = param(default_factory=dict, doc="the parsed TOML as read")
