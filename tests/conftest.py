@@ -22,3 +22,10 @@ def can_data() -> Path:
 @pytest.fixture(scope="session")
 def default_toml() -> Path:
     return DEFAULT_TOML
+
+
+# float64 must work next to float32 (engineering standard): the test session enables x64 once,
+# before any array exists, and every array API takes its dtype explicitly.
+import jax  # noqa: E402
+
+jax.config.update("jax_enable_x64", True)

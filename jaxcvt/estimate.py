@@ -1,0 +1,268 @@
+"""Drawbar force and specific fuel consumption from preprocessed samples (seed section 2.1.4, Eqs. 5-7, 15-16).
+
+Each 100 Hz sample (T_ice, omega_ice, omega_pin) looks up the pinion torque in the
+inverse table (trilinear on its uniform axes, vectorised), then
+
+* Eq. (5)  ``F_d = eta_TE * T_pin * omega_pin * eta_m**n / V_grd`` (n = 2 in 2WD, 3 in 4WD),
+* Eq. (7)  ``s = (V_th - V_grd) / V_th``,
+* Eq. (6)  ``eta_TE = E exp(F s) + G exp(H s)`` in 4WD, 1 in 2WD,
+* Eq. (16) ``rho_f = sum_k d_k theta_f**k`` (theta_f in K; the seed's units for d2 and d3 should
+  read kg m^-3 K^-2 and K^-3),
+* Eq. (15) ``SFC = f * rho_f / (F_d * V_grd)`` (kg/J inside; g/kWh only in the output columns).
+
+A sample is never given a number it has not earned: below the ground-speed threshold,
+outside the table, in an unreachable cell, where a limit acted in any of the eight
+surrounding cells, not converged, with the PTO engaged or with a missing input, it is
+masked (NaN) and the reason is in ``flags`` (bits in :data:`ESTIMATE_FLAG_NAMES`; the low
+8 bits are the table's own limit bits, OR-ed over the interpolation cell).
+
+The per-sample functions are pure and written once; :func:`lookup` and :func:`drawbar`
+vmap them over arrays.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Bool, Float, Int
+
+__all__ = [
+    "ESTIMATE_FLAG_NAMES",
+    "FLAG_LOW_SPEED",
+    "FLAG_MISSING_INPUT",
+    "FLAG_OUT_OF_TABLE",
+    "FLAG_PTO",
+    "FLAG_SLIP_EXTRAPOLATED",
+    "FLAG_UNREACHABLE",
+    "MASKING_TABLE_BITS",
+    "DrawbarConstants",
+    "InverseTable",
+    "brixius_traction_efficiency",
+    "drawbar",
+    "drawbar_point",
+    "fuel_density",
+    "lookup",
+    "lookup_point",
+    "sfc_g_per_kWh",
+    "traction_efficiency",
+]
+
+# Table bits (jaxcvt.transmission.flags): 1 U1 speed, 2 U2 speed, 4 pressure, 8 wheel torque,
+# 16 net input clamped, 32 pinion backwards, 64 stage overlap, 128 not converged.
+#: Table bits that mask a sample: a limit acted, the pinion turned backwards, or no convergence.
+#: Bit 16 (a net input at its map's edge) and bit 64 (lower stage kept at an overlap) only inform.
+MASKING_TABLE_BITS = 1 | 2 | 4 | 8 | 32 | 128
+
+FLAG_OUT_OF_TABLE = 1 << 8
+FLAG_UNREACHABLE = 1 << 9
+FLAG_LOW_SPEED = 1 << 10
+FLAG_PTO = 1 << 11
+FLAG_MISSING_INPUT = 1 << 12
+FLAG_SLIP_EXTRAPOLATED = 1 << 13
+
+ESTIMATE_FLAG_NAMES: dict[int, str] = {
+    1: "table: U1 speed limit acted in the interpolation cell",
+    2: "table: U2 speed limit acted",
+    4: "table: HST pressure limit acted",
+    8: "table: wheel torque limit acted",
+    16: "table: a net input was clamped to its map (informational)",
+    32: "table: pinion turning backwards",
+    64: "table: stage overlap near a shift, lower stage kept (informational)",
+    128: "table: not converged",
+    FLAG_OUT_OF_TABLE: "sample outside the table's axes",
+    FLAG_UNREACHABLE: "pinion speed not reachable at this engine point (NaN cell)",
+    FLAG_LOW_SPEED: "ground speed below the threshold",
+    FLAG_PTO: "PTO engaged: the transmission input is unknown",
+    FLAG_MISSING_INPUT: "an input signal is missing (NaN)",
+    FLAG_SLIP_EXTRAPOLATED: "slip outside the traction fit's range (informational)",
+}
+
+
+class InverseTable(NamedTuple):
+    """The estimation table on uniform axes: T_pin(T_ice, omega_ice, omega_pin) and its limit bits."""
+
+    T_ice0: Float[Array, ""]
+    dT_ice: Float[Array, ""]
+    omega_ice0: Float[Array, ""]
+    domega_ice: Float[Array, ""]
+    omega_pin0: Float[Array, ""]
+    domega_pin: Float[Array, ""]
+    T_pin: Float[Array, "nT nW nP"]
+    limits: Int[Array, "nT nW nP"]
+
+    @classmethod
+    def from_axes(
+        cls,
+        T_ice: np.ndarray,
+        omega_ice: np.ndarray,
+        omega_pin: np.ndarray,
+        T_pin: np.ndarray,
+        limits: np.ndarray,
+        dtype: jnp.dtype = jnp.float32,
+    ) -> InverseTable:
+        """Build from the table's axes (must be uniform) and grids."""
+        def step(ax: np.ndarray, name: str) -> tuple[float, float]:
+            ax = np.asarray(ax, dtype=np.float64)
+            d = np.diff(ax)
+            if ax.size < 2 or not np.allclose(d, d[0], rtol=1e-6, atol=0.0) or d[0] <= 0:
+                raise ValueError(f"inverse table axis {name} must be uniform and ascending")
+            return float(ax[0]), float(d[0])
+
+        (t0, dt), (w0, dw), (p0, dp) = step(T_ice, "T_ice"), step(omega_ice, "omega_ice"), step(omega_pin, "omega_pin")
+        f = lambda v: jnp.asarray(v, dtype=dtype)  # noqa: E731
+        return cls(
+            f(t0), f(dt), f(w0), f(dw), f(p0), f(dp),
+            jnp.asarray(T_pin, dtype=dtype), jnp.asarray(limits, dtype=jnp.int32),
+        )
+
+
+def _axis_position(x: Float[Array, ""], x0: Float[Array, ""], dx: Float[Array, ""], n: int) -> tuple:
+    u = (x - x0) / dx
+    inside = (u >= 0) & (u <= n - 1)
+    i0 = jnp.clip(jnp.floor(u), 0, n - 2).astype(jnp.int32)
+    frac = jnp.clip(u - i0, 0.0, 1.0)
+    return i0, frac, inside
+
+
+def lookup_point(
+    table: InverseTable, T_ice: Float[Array, ""], omega_ice: Float[Array, ""], omega_pin: Float[Array, ""]
+) -> tuple[Float[Array, ""], Int[Array, ""]]:
+    """Trilinear T_pin at one sample and its flags (table bits OR-ed over the cell, out-of-table, unreachable)."""
+    nT, nW, nP = table.T_pin.shape
+    iT, fT, inT = _axis_position(T_ice, table.T_ice0, table.dT_ice, nT)
+    iW, fW, inW = _axis_position(omega_ice, table.omega_ice0, table.domega_ice, nW)
+    iP, fP, inP = _axis_position(omega_pin, table.omega_pin0, table.domega_pin, nP)
+    value = jnp.zeros((), table.T_pin.dtype)
+    bits = jnp.zeros((), jnp.int32)
+    for a in (0, 1):  # the eight corners, unrolled at trace time
+        for b in (0, 1):
+            for c in (0, 1):
+                w = (fT if a else 1 - fT) * (fW if b else 1 - fW) * (fP if c else 1 - fP)
+                corner = table.T_pin[iT + a, iW + b, iP + c]
+                # a corner with zero weight must not poison the value with its NaN
+                value = value + jnp.where(w > 0, w * corner, 0.0)
+                bits = bits | jnp.where(w > 0, table.limits[iT + a, iW + b, iP + c], 0)
+    missing = jnp.isnan(T_ice) | jnp.isnan(omega_ice) | jnp.isnan(omega_pin)
+    inside = inT & inW & inP
+    unreachable = jnp.isnan(value) & inside & ~missing
+    flags = (
+        bits
+        | jnp.where(inside | missing, 0, FLAG_OUT_OF_TABLE)
+        | jnp.where(unreachable, FLAG_UNREACHABLE, 0)
+        | jnp.where(missing, FLAG_MISSING_INPUT, 0)
+    )
+    bad = ~inside | missing | unreachable | ((bits & MASKING_TABLE_BITS) != 0)
+    return jnp.where(bad, jnp.nan, value), flags.astype(jnp.int32)
+
+
+@jax.jit
+def lookup(
+    table: InverseTable, T_ice: Float[Array, " n"], omega_ice: Float[Array, " n"], omega_pin: Float[Array, " n"]
+) -> tuple[Float[Array, " n"], Int[Array, " n"]]:
+    """:func:`lookup_point` over many samples."""
+    return jax.vmap(lookup_point, in_axes=(None, 0, 0, 0))(table, T_ice, omega_ice, omega_pin)
+
+
+def traction_efficiency(slip: Float[Array, ""], E: float, F: float, G: float, H: float) -> Float[Array, ""]:
+    """Eq. (6) for 4WD: ``E exp(F s) + G exp(H s)`` (coefficients from the parameter file)."""
+    return E * jnp.exp(F * slip) + G * jnp.exp(H * slip)
+
+
+def brixius_traction_efficiency(slip: Float[Array, ""], Bn: float) -> Float[Array, ""]:
+    """ASABE D497 / Brixius: ``TE = (GT - MRR)/GT (1 - s)`` with mobility number ``Bn`` (model-notes section 5)."""
+    GT = 0.88 * (1 - jnp.exp(-0.1 * Bn)) * (1 - jnp.exp(-7.5 * slip)) + 0.04
+    MRR = 1.0 / Bn + 0.04 + 0.5 * slip / jnp.sqrt(Bn)
+    return (GT - MRR) / GT * (1 - slip)
+
+
+def fuel_density(theta_f: Float[Array, ""], d: Float[Array, " 4"]) -> Float[Array, ""]:
+    """Eq. (16): ``rho_f = d0 + d1 theta + d2 theta^2 + d3 theta^3``, theta_f in K (Table 6)."""
+    return d[0] + theta_f * (d[1] + theta_f * (d[2] + theta_f * d[3]))
+
+
+def sfc_g_per_kWh(sfc_kg_per_J: Float[Array, "*batch"]) -> Float[Array, "*batch"]:
+    """kg/J to g/kWh (output edge only)."""
+    return sfc_kg_per_J * 3.6e9
+
+
+class DrawbarConstants(NamedTuple):
+    """The estimation constants of Eqs. (5)-(7), (15)-(16) as arrays (a PyTree, so one compile serves all)."""
+
+    eta_m: Float[Array, ""]
+    n_2wd: Float[Array, ""]
+    n_4wd: Float[Array, ""]
+    traction: Float[Array, " 4"]  # E, F, G, H of Eq. (6)
+    use_brixius: Bool[Array, ""]
+    Bn: Float[Array, ""]
+    slip_range: Float[Array, " 2"]
+    density: Float[Array, " 4"]  # d0..d3 of Eq. (16)
+    V_grd_min: Float[Array, ""]
+
+    @classmethod
+    def make(
+        cls,
+        *,
+        eta_m: float,
+        n_2wd: int,
+        n_4wd: int,
+        traction: tuple[float, float, float, float],
+        density: tuple[float, float, float, float],
+        V_grd_min: float,
+        slip_range: tuple[float, float] = (0.02, 0.40),
+        use_brixius: bool = False,
+        Bn: float = 30.0,
+        dtype: jnp.dtype = jnp.float32,
+    ) -> DrawbarConstants:
+        f = lambda v: jnp.asarray(v, dtype=dtype)  # noqa: E731
+        return cls(
+            f(eta_m), f(n_2wd), f(n_4wd), f(traction), jnp.asarray(use_brixius), f(Bn), f(slip_range),
+            f(density), f(V_grd_min),
+        )
+
+
+def drawbar_point(
+    c: DrawbarConstants,
+    T_pin: Float[Array, ""],
+    omega_pin: Float[Array, ""],
+    V_th: Float[Array, ""],
+    V_grd: Float[Array, ""],
+    four_wd: Bool[Array, ""],
+    fuel_rate: Float[Array, ""],
+    theta_f: Float[Array, ""],
+) -> tuple[Float[Array, ""], Float[Array, ""], Float[Array, ""], Int[Array, ""]]:
+    """Eqs. (5)-(7), (15)-(16) at one sample: (F_d [N], slip [-], SFC [kg/J], flags)."""
+    slip = jnp.where(V_th > 0, (V_th - V_grd) / V_th, jnp.nan)  # Eq. (7)
+    n = jnp.where(four_wd, c.n_4wd, c.n_2wd)
+    eta_TE_4wd = jnp.where(
+        c.use_brixius, brixius_traction_efficiency(slip, c.Bn), traction_efficiency(slip, *c.traction)
+    )
+    eta_TE = jnp.where(four_wd, eta_TE_4wd, 1.0)  # Eq. (6): 1 in 2WD
+    P_axle = T_pin * omega_pin * c.eta_m**n
+    low_speed = ~(V_grd >= c.V_grd_min)  # a NaN ground speed counts as low
+    F_d = jnp.where(low_speed, jnp.nan, eta_TE * P_axle / V_grd)  # Eq. (5)
+    rho_f = fuel_density(theta_f, c.density)
+    P_drawbar = F_d * V_grd
+    sfc = jnp.where(P_drawbar > 0, fuel_rate * rho_f / P_drawbar, jnp.nan)  # Eq. (15)
+    extrapolated = four_wd & ((slip < c.slip_range[0]) | (slip > c.slip_range[1]))
+    flags = jnp.where(low_speed, FLAG_LOW_SPEED, 0) | jnp.where(extrapolated, FLAG_SLIP_EXTRAPOLATED, 0)
+    return F_d, slip, sfc, flags.astype(jnp.int32)
+
+
+@jax.jit
+def drawbar(
+    c: DrawbarConstants,
+    T_pin: Float[Array, " n"],
+    omega_pin: Float[Array, " n"],
+    V_th: Float[Array, " n"],
+    V_grd: Float[Array, " n"],
+    four_wd: Bool[Array, " n"],
+    fuel_rate: Float[Array, " n"],
+    theta_f: Float[Array, " n"],
+) -> tuple[Float[Array, " n"], Float[Array, " n"], Float[Array, " n"], Int[Array, " n"]]:
+    """:func:`drawbar_point` over many samples."""
+    return jax.vmap(drawbar_point, in_axes=(None, 0, 0, 0, 0, 0, 0, 0))(
+        c, T_pin, omega_pin, V_th, V_grd, four_wd, fuel_rate, theta_f
+    )
