@@ -1,0 +1,261 @@
+"""The seed's validation (section 2.2.1, Tables 7-8, Figs. 4-7): statistics, load spectra, report, figures.
+
+Inputs: the modelled drawbar force at its 100 Hz sample times (``time``, ``F_d``, ``valid``,
+``four_wd``) and the wheel-force-transducer channels (``time``, ``F_x_FL``, ``F_x_FR``,
+``F_x_RL``, ``F_x_RR``). The measured force is Eq. (8), interpolated onto the model's
+times and low-passed as the seed filters its transducer signals (4th-order Butterworth,
+1 Hz, zero-phase, per finite segment). Only samples the estimator marked valid are compared.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from jaxtyping import Float
+from scipy import signal as sps
+from scipy import stats
+
+from jaxcvt.analysis.spectra import SpectrumComparison, compare_spectra
+from jaxcvt.analysis.validation import ErrorStats, error_stats, measured_drawbar_force
+from jaxcvt.errors import JaxcvtError
+
+__all__ = ["ValidationResult", "lowpass_zero_phase", "read_wft_csv", "validate", "write_report"]
+
+WFT_COLUMNS = ("time", "F_x_FL", "F_x_FR", "F_x_RL", "F_x_RR")
+
+
+def read_wft_csv(path: str | Path) -> pd.DataFrame:
+    """Read a wheel-force-transducer CSV (``time`` s, ``F_x_FL``, ``F_x_FR``, ``F_x_RL``, ``F_x_RR`` N)."""
+    path = Path(path)
+    try:
+        df = pd.read_csv(path)
+    except FileNotFoundError:
+        raise JaxcvtError(f"{path}: measured-force CSV not found") from None
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        raise JaxcvtError(f"{path}: not a readable CSV: {exc}") from None
+    missing = [c for c in WFT_COLUMNS if c not in df.columns]
+    if missing:
+        raise JaxcvtError(f"{path}: missing column(s) {missing}; expected {list(WFT_COLUMNS)}")
+    for c in WFT_COLUMNS:
+        bad = ~np.isfinite(pd.to_numeric(df[c], errors="coerce").to_numpy(dtype=float))
+        if bad.any():
+            line = int(np.flatnonzero(bad)[0]) + 2  # header is line 1
+            raise JaxcvtError(f"{path}: line {line}: column {c} is not a finite number")
+    if np.any(np.diff(df["time"].to_numpy()) <= 0):
+        line = int(np.flatnonzero(np.diff(df["time"].to_numpy()) <= 0)[0]) + 3
+        raise JaxcvtError(f"{path}: line {line}: time does not increase")
+    return df
+
+
+def lowpass_zero_phase(
+    x: Float[np.ndarray, " n"], fs: float, cutoff_hz: float = 1.0, order: int = 4
+) -> Float[np.ndarray, " n"]:
+    """4th-order Butterworth low-pass, zero-phase, applied per run of finite samples (NaN gaps kept)."""
+    x = np.asarray(x, dtype=np.float64)
+    out = np.full_like(x, np.nan)
+    sos = sps.butter(order, cutoff_hz, fs=fs, output="sos")
+    finite = np.isfinite(x)
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], finite.view(np.int8), [0]))))
+    padlen = 3 * (2 * len(sos) + 1)
+    for start, stop in zip(edges[::2], edges[1::2], strict=True):
+        if stop - start > padlen:
+            out[start:stop] = sps.sosfiltfilt(sos, x[start:stop])
+    return out
+
+
+@dataclass
+class ValidationResult:
+    """Everything the report shows."""
+
+    errors: ErrorStats
+    spectra: SpectrumComparison
+    time: np.ndarray
+    F_model: np.ndarray
+    F_measured: np.ndarray
+    compared: np.ndarray
+    duration_s: float
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def as_json(self) -> dict[str, Any]:
+        e, s = self.errors, self.spectra
+        return {
+            **self.meta,
+            "samples_compared": int(self.compared.sum()),
+            "duration_s": self.duration_s,
+            "med_N": e.med_N,
+            "med_ci_N": list(e.med_ci_N),
+            "iqr_N": e.iqr_N,
+            "iqr_ci_N": list(e.iqr_ci_N),
+            "mean_measured_N": e.mean_measured_N,
+            "mean_abs_rate_measured_N_s": e.mean_abs_rate_measured_N_s,
+            "med_rel_pct": e.med_rel_pct,
+            "nrmse": s.nrmse,
+            "nrmse_ci": list(s.nrmse_ci),
+            "ac": s.ac,
+            "cycles_per_min_model": s.cycles_per_min_model,
+            "cycles_per_min_measured": s.cycles_per_min_measured,
+            "spectrum_basis": "cycle mean level (Eqs. 13-14), 64 bins with edges from the measured signal",
+        }
+
+
+def validate(
+    drawbar: pd.DataFrame, wft: pd.DataFrame, *, n_boot: int = 1000, seed: int = 0, n_bins: int = 64
+) -> ValidationResult:
+    """Compare modelled and measured drawbar force (Eqs. 8-14)."""
+    t = drawbar["time"].to_numpy(dtype=float)
+    if t.size < 2:
+        raise JaxcvtError("validate: the drawbar estimate has fewer than two samples")
+    fs = 1.0 / float(np.median(np.diff(t)))
+    four_wd = np.interp(wft["time"], t, drawbar["four_wd"].to_numpy(dtype=float)) > 0.5
+    F_meas_raw = measured_drawbar_force(
+        wft["F_x_FL"].to_numpy(float), wft["F_x_FR"].to_numpy(float),
+        wft["F_x_RL"].to_numpy(float), wft["F_x_RR"].to_numpy(float), four_wd,
+    )
+    tw = wft["time"].to_numpy(float)
+    F_meas = np.interp(t, tw, F_meas_raw, left=np.nan, right=np.nan)
+    F_meas = lowpass_zero_phase(F_meas, fs)
+    F_mod = drawbar["F_d"].to_numpy(dtype=float)
+    valid = drawbar["valid"].to_numpy(dtype=bool) & np.isfinite(F_mod) & np.isfinite(F_meas)
+    if valid.sum() < 10:
+        raise JaxcvtError(
+            f"validate: only {int(valid.sum())} samples are valid in both the estimate and the measurement; "
+            "check that the log and the measured-force file cover the same time span"
+        )
+    errors = error_stats(np.where(valid, F_mod, np.nan), np.where(valid, F_meas, np.nan), dt=1.0 / fs,
+                         n_boot=n_boot, seed=seed)
+    # spectra on the compared samples, concatenated in time order (masked stretches removed)
+    spectra = compare_spectra(F_mod[valid], F_meas[valid], duration_s=valid.sum() / fs, n_bins=n_bins,
+                              n_boot=n_boot, seed=seed)
+    return ValidationResult(errors, spectra, t, F_mod, F_meas, valid, duration_s=float(valid.sum() / fs))
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    with os.fdopen(fd, "w", encoding="utf-8") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def _markdown(result: ValidationResult, title: str) -> str:
+    j = result.as_json()
+    kn = 1e-3
+    lines = [
+        f"# Validation report: {title}",
+        "",
+        f"Compared samples: {j['samples_compared']} ({j['duration_s'] / 60:.1f} min of valid estimates).",
+        f"Mean measured drawbar force {j['mean_measured_N'] * kn:.2f} kN, mean |dF/dt| "
+        f"{j['mean_abs_rate_measured_N_s'] * kn:.2f} kN/s.",
+        "",
+        "## Error indicators (seed Table 7, Eqs. 9-12)",
+        "",
+        "| Med [kN] | 95 % CI of Med [kN] | IQR [kN] | 95 % CI of IQR [kN] | Med e% [%] |",
+        "|---|---|---|---|---|",
+        f"| {j['med_N'] * kn:.3f} | [{j['med_ci_N'][0] * kn:.3f}, {j['med_ci_N'][1] * kn:.3f}] | "
+        f"{j['iqr_N'] * kn:.3f} | [{j['iqr_ci_N'][0] * kn:.3f}, {j['iqr_ci_N'][1] * kn:.3f}] | "
+        f"{j['med_rel_pct']:.2f} |",
+        "",
+        "## Load spectra (seed Table 8, Eqs. 13-14)",
+        "",
+        "Rainflow counting per ASTM E1049-85, cycles under 2 % of the maximum removed, 64 bins with edges from",
+        "the measured signal. NRMSE and AC are computed on the cycle *mean level* spectrum (the seed's Fig. 7 reads",
+        "as levels).",
+        "",
+        "| NRMSE [-] | 95 % CI of NRMSE [-] | AC [-] | n_cy model [cycles/min] | n_cy measured [cycles/min] |",
+        "|---|---|---|---|---|",
+        f"| {j['nrmse']:.4f} | [{j['nrmse_ci'][0]:.4f}, {j['nrmse_ci'][1]:.4f}] | {j['ac']:.3f} | "
+        f"{j['cycles_per_min_model']:.1f} | {j['cycles_per_min_measured']:.1f} |",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def write_report(result: ValidationResult, out_dir: str | Path, title: str = "drawbar force") -> list[Path]:
+    """Write ``report.md``, ``report.json`` and the figures (PNG and PDF) into ``out_dir``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written = [out / "report.md", out / "report.json"]
+    _atomic_write_text(written[0], _markdown(result, title))
+    _atomic_write_text(written[1], json.dumps(result.as_json(), indent=2, default=float) + "\n")
+
+    kn = 1e-3
+    ok = result.compared
+    F_mod, F_meas = result.F_model[ok] * kn, result.F_measured[ok] * kn
+    e_abs = F_mod - F_meas
+    fs = 1.0 / float(np.median(np.diff(result.time)))
+
+    def kde(ax: Any, x: np.ndarray, label: str) -> None:
+        x = x[np.isfinite(x)]
+        if x.size < 3 or np.ptp(x) == 0:
+            return
+        sample = x[:: max(1, x.size // 20000)]
+        grid = np.linspace(x.min(), x.max(), 400)
+        y = stats.gaussian_kde(sample)(grid)
+        ax.plot(grid, y / y.max(), label=label)
+
+    def save(fig: Any, name: str) -> None:
+        for ext in ("png", "pdf"):
+            p = out / f"{name}.{ext}"
+            fig.savefig(p, dpi=120, bbox_inches="tight")
+            written.append(p)
+        plt.close(fig)
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    kde(axes[0], F_meas, "measured")
+    kde(axes[0], F_mod, "model")
+    axes[0].set(xlabel="drawbar force [kN]", ylabel="normalised density", title="Force KDE (cf. seed Fig. 4a)")
+    rate = np.abs(np.diff(result.F_measured)) * fs * kn
+    kde(axes[1], rate, "measured |dF/dt|")
+    axes[1].set(xlabel="|dF/dt| [kN/s]", title="Force-rate KDE (cf. Fig. 4b)")
+    for ax in axes:
+        ax.legend()
+    save(fig, "force_kde")
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    kde(axes[0], e_abs, "e_abs")
+    axes[0].axvline(0, color="k", lw=0.5)
+    axes[0].set(xlabel="e_abs [kN]", ylabel="normalised density", title="Absolute error KDE (cf. Fig. 5a-c)")
+    step = max(1, F_meas.size // 20000)
+    axes[1].scatter(F_meas[::step], F_mod[::step], s=2, alpha=0.3)
+    lim = [min(F_meas.min(), F_mod.min()), max(F_meas.max(), F_mod.max())]
+    axes[1].plot(lim, lim, "k--", lw=1)
+    axes[1].set(xlabel="measured [kN]", ylabel="model [kN]", title="Bisector plot (cf. Fig. 5d-f)")
+    save(fig, "error_kde_bisector")
+
+    s = result.spectra
+    span = max(float(s.level_counts_measured.max() - s.level_counts_measured.min()), 1e-12)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    centres = 0.5 * (s.level_edges[:-1] + s.level_edges[1:]) * kn
+    width = (s.level_edges[1] - s.level_edges[0]) * kn
+    axes[0].bar(centres, s.level_counts_measured / span, width=width, alpha=0.5, label="measured")
+    axes[0].bar(centres, s.level_counts_model / span, width=width, alpha=0.5, label="model")
+    axes[0].set(xlabel="cycle mean level [kN]", ylabel="cycles / range of measured LS",
+                title="Load spectrum by level (cf. Fig. 7)")
+    rc = 0.5 * (s.range_edges[:-1] + s.range_edges[1:]) * kn
+    rw = (s.range_edges[1] - s.range_edges[0]) * kn
+    axes[1].bar(rc, s.range_counts_measured, width=rw, alpha=0.5, label="measured")
+    axes[1].bar(rc, s.range_counts_model, width=rw, alpha=0.5, label="model")
+    axes[1].set(xlabel="cycle range [kN]", ylabel="cycles", title="Load spectrum by range")
+    for ax in axes:
+        ax.legend()
+    save(fig, "load_spectra")
+
+    fig, ax = plt.subplots(figsize=(10, 3.5))
+    t = result.time - result.time[0]
+    ax.plot(t, result.F_measured * kn, lw=0.8, label="measured (Eq. 8, 1 Hz low-pass)")
+    ax.plot(t, np.where(ok, result.F_model, np.nan) * kn, lw=0.8, label="model (valid samples)")
+    ax.set(xlabel="time [s]", ylabel="drawbar force [kN]", title=title)
+    ax.legend()
+    save(fig, "force_time")
+    return written
