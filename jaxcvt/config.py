@@ -39,6 +39,8 @@ __all__ = [
     "DEFAULT_PARAMS_PATH",
     "Driveline",
     "Engine",
+    "Estimate",
+    "Fuel",
     "Grid",
     "Hydrostatic",
     "Limits",
@@ -264,6 +266,28 @@ class Parasitic:
     cooling: PowerRegression = param(doc="cooling circuit P_c")
 
 
+@dataclass(frozen=True, kw_only=True)
+class Fuel:
+    """Diesel density over temperature, seed Eq. (16) and Table 6 (Safarov et al., B0 2016 sample).
+
+    theta_f in K. The seed lists d2 and d3 in kg m^-3 K^-1; physically they are kg m^-3 K^-2 and K^-3.
+    """
+
+    d0: float = param(lo=-1e5, hi=1e5, doc="kg m^-3")
+    d1: float = param(lo=-1e3, hi=1e3, doc="kg m^-3 K^-1")
+    d2: float = param(lo=-1e1, hi=1e1, doc="kg m^-3 K^-2 (the seed's unit is a typo)")
+    d3: float = param(lo=-1e-1, hi=1e-1, doc="kg m^-3 K^-3 (the seed's unit is a typo)")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Estimate:
+    """Masking thresholds of the drawbar estimate (seed section 2.1.4)."""
+
+    V_grd_min: float = param(unit="km/h", lo=0.0, hi=20.0, doc="below this ground speed Eq. (5) is not evaluated")
+    slip_fit_min: float = param(lo=-1.0, hi=1.0, doc="lowest slip of the traction fit's range (flag outside)")
+    slip_fit_max: float = param(lo=0.0, hi=1.0, doc="highest slip of the traction fit's range (flag outside)")
+
+
 # --------------------------------------------------------------------------- top level
 
 
@@ -280,6 +304,8 @@ class Params:
     grid: Grid
     prep: Prep
     parasitic: Parasitic
+    fuel: Fuel
+    estimate: Estimate
     source: str = param(default="<string>", doc="file the parameters came from")
     text: str = param(default="", doc="the full parameter file text")
     raw: Mapping[str, Any] = param(default_factory=dict, doc="the parsed TOML as read")
