@@ -1,0 +1,456 @@
+"""The IHMCVT static model and its per-point convergence loop, in JAX (seed Appendix A, Fig. A3).
+
+Everything here is a pure function of ONE operating point ``(T_ice, omega_ice, lam, stage)``;
+vectorise from outside (``jax.vmap``, ``lax.map``, sharding). ``stage`` may be a traced int32:
+the per-stage constants are arrays indexed by it.
+
+Sign convention (documented in ``docs/model.md``): every torque is the torque the neighbouring
+part applies TO the named member or unit shaft, so ``T * omega > 0`` is power flowing INTO it.
+Exceptions: ``T_ice`` is the engine's torque on shaft a and ``T_pin`` the torque the
+transmission delivers to the pinion, so both are positive in forward traction.
+
+Per point (model-notes section 9):
+
+1. the loss-free solution of the point (all efficiencies 1) fixes the modes once: U1 pump or
+   motor (sign of its power), the power direction through the OG, and which planetary members
+   drive in the carrier frame;
+2. ``state_0`` is solved with unit hydrostatic efficiencies and those modes;
+3. ``lax.while_loop``: evaluate the four nets at the current state, solve kinematics and statics
+   with the limit branches (unit speeds, pressure, wheel torque, in Fig. A3 order) folded in with
+   ``jnp.where``; stop on the summed relative change, the 4-ulp rule, or ``max_iter``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float, Int
+
+from jaxcvt.config import Params
+from jaxcvt.errors import SolverError
+from jaxcvt.hydro.snn import SNN, HydroNets, snn_eval
+from jaxcvt.transmission import flags
+from jaxcvt.transmission.layout import lossless_member_speed, resolve_stages
+
+__all__ = [
+    "FLOORS",
+    "Model",
+    "PointState",
+    "make_model",
+    "solve_point",
+    "unit_nets",
+]
+
+#: Absolute floors of the stopping rule (model-notes section 9): T_pin [N m], omega_pin [rad/s],
+#: p [Pa], transmitted engine torque [N m], efficiencies [-].
+FLOORS = {"T_pin": 1.0, "omega_pin": 1e-2, "p": 1e4, "T_ice_effective": 1.0, "eta": 1e-6}
+#: An efficiency that moved by at most this many ulps counts as settled (model-notes section 8).
+ULP_RULE = 4
+_BIG = 1e30  # domain of the constant unit nets used when lossless
+
+
+Scalar = Float[Array, ""]
+
+
+class Model(NamedTuple):
+    """Every constant the solver needs (SI), as a PyTree of arrays; per-stage arrays have length K."""
+
+    tau_OG: Scalar
+    eta_OG: Scalar
+    tau_I: Scalar
+    tau_RU2: Scalar
+    eta_gw: Scalar
+    D_u1: Scalar
+    D_u2: Scalar
+    omega_u1_max: Scalar
+    omega_u2_max: Scalar
+    p_max: Scalar
+    T_pin_max: Scalar  # T_wheels_max / (rear_axle_ratio * eta_driveline)
+    toll: Scalar
+    max_iter: Int[Array, ""]
+    lossless: Bool[Array, ""]
+    seed_literal: Bool[Array, ""]
+    stage_is_carrier: Bool[Array, " K"]
+    stage_tau: Float[Array, " K"]  # 1.0 placeholder for a carrier (never used there)
+    stage_k: Float[Array, " K"]
+    stage_lam_start: Float[Array, " K"]
+    stage_lam_end: Float[Array, " K"]
+    stage_forward: Float[Array, " K"]  # sign of the loss-free pinion speed inside the stage
+    stage_den_side: Float[Array, " K"]  # sign of the statics denominator just inside the sweep
+    nets: HydroNets
+
+    @property
+    def n_stages(self) -> int:
+        return int(self.stage_k.shape[0])
+
+    @property
+    def dtype(self) -> Any:
+        return self.tau_OG.dtype
+
+
+class PointState(NamedTuple):
+    """The solution at one point: exactly the per-stage datasets of the tables (SI)."""
+
+    omega_pin: Scalar
+    T_pin: Scalar
+    omega_u1: Scalar
+    omega_u2: Scalar
+    T_u1: Scalar
+    T_u2: Scalar
+    p: Scalar
+    eta_vol_u1: Scalar
+    eta_mec_u1: Scalar
+    eta_vol_u2: Scalar
+    eta_mec_u2: Scalar
+    eta_total: Scalar
+    T_ice_effective: Scalar
+    iterations: Int[Array, ""]
+    converged: Bool[Array, ""]
+    limits: Int[Array, ""]
+
+
+def unit_nets(dtype: Any = jnp.float32) -> HydroNets:
+    """Four constant nets that return exactly 1 everywhere and never clamp (the lossless model)."""
+
+    def one(n_in: int) -> SNN:
+        return SNN(
+            W1=jnp.zeros((1, n_in), dtype),
+            b1=jnp.zeros((1,), dtype),
+            W2=jnp.zeros((1,), dtype),
+            b2=jnp.asarray(1.0, dtype),
+            x_min=jnp.full((n_in,), -_BIG, dtype),
+            x_max=jnp.full((n_in,), _BIG, dtype),
+            y_min=jnp.asarray(1.0, dtype),
+            y_max=jnp.asarray(1.0, dtype),
+        )
+
+    return HydroNets(one(3), one(3), one(2), one(2))
+
+
+def driveline_efficiency(params: Params) -> float:
+    """Pinion-to-wheels efficiency used by the wheel-torque limit: eta_m^n with the fewer gears.
+
+    The fewer gear meshes (2WD in the default) pass the larger share of the pinion torque to the
+    wheels, so this is the conservative choice for a torque limit (seed Eq. 5, section 2.1.4).
+    """
+    dl = params.driveline
+    return float(dl.eta_m ** min(dl.n_gears_2wd, dl.n_gears_4wd))
+
+
+def make_model(
+    params: Params,
+    nets: HydroNets | None,
+    *,
+    dtype: Any = jnp.float32,
+    lossless: bool = False,
+    planetary_losses: str | None = None,
+) -> Model:
+    """Collect the constants of ``params`` and the nets into a :class:`Model` of ``dtype`` arrays.
+
+    ``lossless=True`` sets every efficiency to 1 (hydrostatic units, OG, planetary meshes and the
+    driveline of the wheel-torque limit) and ignores ``nets``; otherwise ``nets`` is required.
+    ``planetary_losses`` overrides the parameter file's ``transmission.planetary_losses``.
+    """
+    if nets is None and not lossless:
+        raise SolverError("make_model: nets=None is only allowed with lossless=True; load the nets with load_nets()")
+    mode = planetary_losses if planetary_losses is not None else params.transmission.planetary_losses
+    if mode not in ("carrier-frame", "seed-literal"):
+        raise SolverError(f"planetary_losses must be 'carrier-frame' or 'seed-literal', got {mode!r}")
+    if jnp.dtype(dtype) == jnp.float64 and not jax.config.read("jax_enable_x64"):
+        raise SolverError("float64 requested but JAX x64 is disabled; set jax.config.update('jax_enable_x64', True)")
+    stages = resolve_stages(params)
+    tr, hy = params.transmission, params.hydrostatic
+
+    def a(x: Any, dt: Any = dtype) -> Array:
+        return jnp.asarray(x, dtype=dt)
+
+    forward, side = [], []
+    for st in stages:
+        lam_in = st.lam_start + 0.5 * (st.lam_end - st.lam_start)
+        w_mid = st.k * lossless_member_speed(params, st.member, st.tau, 1.0, lam_in)
+        w_end = st.k * lossless_member_speed(params, st.member, st.tau, 1.0, st.lam_end)
+        forward.append(math.copysign(1.0, w_end if w_end != 0.0 else w_mid))
+        # den(lam) = R*tau_RU2 - lam*(D_u1/D_u2)*c_H*tau_OG/c_OG: its slope sign times the sweep direction
+        slope = -(hy.D_u1 / hy.D_u2) * tr.tau_OG
+        side.append(math.copysign(1.0, slope * (st.lam_end - st.lam_start)))
+    eff = 1.0 if lossless else None
+    eta_dl = 1.0 if lossless else driveline_efficiency(params)
+    the_nets = unit_nets(dtype) if lossless or nets is None else nets.astype(dtype)
+    return Model(
+        tau_OG=a(tr.tau_OG),
+        eta_OG=a(eff if eff is not None else tr.eta_OG),
+        tau_I=a(tr.tau_I),
+        tau_RU2=a(tr.tau_RU2),
+        eta_gw=a(eff if eff is not None else tr.eta_gw),
+        D_u1=a(hy.D_u1),
+        D_u2=a(hy.D_u2),
+        omega_u1_max=a(hy.omega_u1_max),
+        omega_u2_max=a(hy.omega_u2_max),
+        p_max=a(hy.p_max),
+        T_pin_max=a(params.limits.T_wheels_max / (params.driveline.rear_axle_ratio * eta_dl)),
+        toll=a(params.grid.toll),
+        max_iter=a(params.grid.max_iter, jnp.int32),
+        lossless=a(lossless, jnp.bool_),
+        seed_literal=a(mode == "seed-literal", jnp.bool_),
+        stage_is_carrier=a([s.is_carrier for s in stages], jnp.bool_),
+        stage_tau=a([1.0 if s.is_carrier else s.tau for s in stages]),
+        stage_k=a([s.k for s in stages]),
+        stage_lam_start=a([s.lam_start for s in stages]),
+        stage_lam_end=a([s.lam_end for s in stages]),
+        stage_forward=a(forward),
+        stage_den_side=a(side),
+        nets=the_nets,
+    )
+
+
+# --------------------------------------------------------------------------- one point
+
+
+class _Modes(NamedTuple):
+    """Power directions fixed once per point from its loss-free solution (True = the first case)."""
+
+    u1_pumps: Bool[Array, ""]  # U1 takes mechanical power in (U2 then motors)
+    og_forward: Bool[Array, ""]  # power flows from shaft a into the OG towards U1
+    s1_drives: Bool[Array, ""]  # carrier-frame power flows into the set at s1
+    r_drives: Bool[Array, ""]  # ... at the ring
+    m_drives: Bool[Array, ""]  # ... at the output member (suns only; the carrier has none)
+    s1_in: Bool[Array, ""]  # seed-literal A.10/A.11: absolute power into the set at s1
+    r_in: Bool[Array, ""]  # ... at the ring
+
+
+class _Sol(NamedTuple):
+    """Kinematics, statics and limit bits at given efficiencies and modes."""
+
+    omega_u1: Scalar
+    omega_u2: Scalar
+    omega_r: Scalar
+    omega_c: Scalar
+    omega_m: Scalar
+    omega_pin: Scalar
+    T_1: Scalar
+    T_s1: Scalar
+    T_r: Scalar
+    T_u1: Scalar
+    T_u2: Scalar
+    T_m: Scalar
+    T_pin: Scalar
+    p: Scalar
+    T_ice_effective: Scalar
+    limits: Int[Array, ""]
+
+
+def _pow_sign(x: Scalar, positive: Bool[Array, ""]) -> Scalar:
+    """``x**(+1)`` where ``positive`` else ``x**(-1)``: the seed's ``eta^sign(...)``."""
+    return jnp.where(positive, x, 1.0 / x)
+
+
+def _solve_fixed(
+    m: Model,
+    stage: Int[Array, ""],
+    T_ice: Scalar,
+    omega_ice: Scalar,
+    lam: Scalar,
+    eta: tuple[Scalar, Scalar, Scalar, Scalar],
+    modes: _Modes,
+    eta_OG: Scalar,
+    eta_gw: Scalar,
+) -> _Sol:
+    """Kinematics (A.1-A.3), statics (A.4-A.9, planetary per sections 8-9) and the limits of Fig. A3."""
+    eta_vol_u1, eta_mec_u1, eta_vol_u2, eta_mec_u2 = eta
+    is_carrier = m.stage_is_carrier[stage]
+    tau_m = m.stage_tau[stage]
+    k = m.stage_k[stage]
+    d_ratio = m.D_u1 / m.D_u2
+    pumps = modes.u1_pumps
+
+    # ---- kinematics; the unit speed limits clamp the speed where it enters (first branch of Fig. A3)
+    omega_u1_free = m.tau_OG * omega_ice  # A.1
+    omega_u1 = jnp.clip(omega_u1_free, -m.omega_u1_max, m.omega_u1_max)
+    K_w = lam * d_ratio * _pow_sign(eta_vol_u1 * eta_vol_u2, pumps)  # A.3, mode from the power (section 1)
+    omega_u2_free = K_w * omega_u1
+    omega_u2 = jnp.clip(omega_u2_free, -m.omega_u2_max, m.omega_u2_max)
+    omega_r = omega_u2 / m.tau_RU2
+    omega_c = (m.tau_I * omega_ice - omega_r) / (m.tau_I - 1.0)  # A.2 solved for the carrier
+    omega_sun = omega_c + (omega_r - omega_c) / tau_m
+    omega_m = jnp.where(is_carrier, omega_c, omega_sun)
+    omega_pin = k * omega_m
+    bits = jnp.where(jnp.abs(omega_u1_free) > m.omega_u1_max, flags.U1_SPEED, 0)
+    bits = bits | jnp.where(jnp.abs(omega_u2_free) > m.omega_u2_max, flags.U2_SPEED, 0)
+
+    # ---- statics, every torque proportional to T_u2
+    c_OG = _pow_sign(eta_OG, modes.og_forward)  # A.4: T_u1 = c_OG * T_1 / tau_OG
+    c_H = _pow_sign(eta_mec_u1 * eta_mec_u2, ~pumps)  # A.7: T_u1 = -lam*D_u1/D_u2*c_H*T_u2
+    g = -2.0 * jnp.pi / m.D_u2 * _pow_sign(eta_mec_u2, ~pumps)  # A.8: p = g * T_u2
+    a_1 = jnp.where(modes.s1_drives, eta_gw, 1.0)
+    a_r = jnp.where(modes.r_drives, eta_gw, 1.0)
+    a_m = jnp.where(modes.m_drives, eta_gw, 1.0)
+    # R = -T_s1/T_r: carrier-frame (Willis basic efficiency) or the loss-free A.5/A.6 of the literal form
+    R_cf = jnp.where(is_carrier, m.tau_I * a_r / a_1, m.tau_I * (a_r * tau_m - a_m) / (a_1 * tau_m - a_m * m.tau_I))
+    R_lit = jnp.where(is_carrier, m.tau_I, m.tau_I * (tau_m - 1.0) / (tau_m - m.tau_I))
+    R = jnp.where(m.seed_literal, R_lit, R_cf)
+    # A.9 with T_s1 = R*tau_RU2*T_u2 and T_1 = T_u1*tau_OG/c_OG: T_ice = den * T_u2
+    den = R * m.tau_RU2 - lam * d_ratio * c_H * m.tau_OG / c_OG
+    # output member torque per unit T_u2: torque equilibrium, or the literal A.10/A.11 power balance
+    mem_eq = -(R * m.tau_RU2 - m.tau_RU2)
+    e_1 = _pow_sign(eta_gw, modes.s1_in)
+    e_r = _pow_sign(eta_gw, modes.r_in)
+    safe_wm = jnp.where(omega_m == 0.0, 1.0, omega_m)
+    mem_lit = jnp.where(
+        omega_m == 0.0, mem_eq, -(e_1 * R * m.tau_RU2 * omega_ice - e_r * m.tau_RU2 * omega_r) / safe_wm
+    )
+    mem = jnp.where(m.seed_literal, mem_lit, mem_eq)
+    pin_per_u2 = -mem / k
+
+    # ---- pressure limit (second branch): |p| > p_max reduces the transmitted engine torque
+    den_zero = den == 0.0
+    sgn_den = jnp.where(den_zero, m.stage_den_side[stage], jnp.sign(den))
+    T_u2_free = jnp.where(den_zero, 0.0, T_ice / jnp.where(den_zero, 1.0, den))
+    p_hit = jnp.abs(g * T_ice) > m.p_max * jnp.abs(den)  # |g*T_ice/den| > p_max without dividing by 0
+    p_lim = jnp.sign(g) * jnp.sign(T_ice) * sgn_den * m.p_max
+    p = jnp.where(p_hit, p_lim, g * T_u2_free)
+    T_u2 = jnp.where(p_hit, p_lim / g, T_u2_free)
+    bits = bits | jnp.where(p_hit, flags.PRESSURE, 0)
+
+    # ---- wheel-torque limit (third branch): mechanical outputs at the limit, then the pressure
+    T_pin = pin_per_u2 * T_u2
+    w_hit = jnp.abs(T_pin) > m.T_pin_max
+    T_pin = jnp.where(w_hit, jnp.sign(T_pin) * m.T_pin_max, T_pin)
+    T_u2 = jnp.where(w_hit, T_pin / jnp.where(w_hit, pin_per_u2, 1.0), T_u2)
+    p = jnp.where(w_hit, g * T_u2, p)
+    bits = bits | jnp.where(w_hit, flags.WHEEL_TORQUE, 0)
+
+    T_ice_eff = jnp.where(p_hit | w_hit, den * T_u2, T_ice)
+    T_r = -m.tau_RU2 * T_u2
+    T_s1 = -R * T_r
+    T_u1 = -lam * d_ratio * c_H * T_u2
+    T_1 = T_u1 * m.tau_OG / c_OG
+    T_m = mem * T_u2
+    backwards = omega_pin * m.stage_forward[stage] < 0.0
+    bits = bits | jnp.where(backwards, flags.BACKWARDS, 0)
+    return _Sol(
+        omega_u1, omega_u2, omega_r, omega_c, omega_m, omega_pin,
+        T_1, T_s1, T_r, T_u1, T_u2, T_m, T_pin, p, T_ice_eff, bits.astype(jnp.int32),
+    )  # fmt: skip
+
+
+def _modes_from(sol: _Sol, omega_ice: Scalar, is_carrier: Bool[Array, ""]) -> _Modes:
+    """Power directions of the loss-free solution. A power of exactly 0 (lam = 0, T_ice = 0) counts as
+    U1 pumping / OG forward / member not driving (the documented lam = 0 rule)."""
+    rel_s1 = sol.T_s1 * (omega_ice - sol.omega_c)
+    rel_r = sol.T_r * (sol.omega_r - sol.omega_c)
+    rel_m = jnp.where(is_carrier, 0.0, sol.T_m * (sol.omega_m - sol.omega_c))
+    return _Modes(
+        u1_pumps=sol.T_u1 * sol.omega_u1 >= 0.0,
+        og_forward=sol.T_1 * omega_ice >= 0.0,
+        s1_drives=rel_s1 > 0.0,
+        r_drives=rel_r > 0.0,
+        m_drives=rel_m > 0.0,
+        s1_in=sol.T_s1 * omega_ice >= 0.0,
+        r_in=sol.T_r * sol.omega_r >= 0.0,
+    )
+
+
+def _eval_nets(nets: HydroNets, p: Scalar, lam: Scalar, omega_u1: Scalar, omega_u2: Scalar) -> tuple[Any, Any]:
+    """The four efficiencies at a state; nets take magnitudes (model-notes section 9)."""
+    x1 = jnp.stack([jnp.abs(p), jnp.abs(lam), jnp.abs(omega_u1)])
+    x2 = jnp.stack([jnp.abs(p), jnp.abs(omega_u2)])
+    ev1, c1 = snn_eval(nets.eta_vol_u1, x1)
+    em1, c2 = snn_eval(nets.eta_mec_u1, x1)
+    ev2, c3 = snn_eval(nets.eta_vol_u2, x2)
+    em2, c4 = snn_eval(nets.eta_mec_u2, x2)
+    return (ev1, em1, ev2, em2), c1 | c2 | c3 | c4
+
+
+def _rel(new: Scalar, old: Scalar, floor: float) -> Scalar:
+    return jnp.abs(new - old) / jnp.maximum(jnp.abs(new), floor)
+
+
+class _Carry(NamedTuple):
+    i: Int[Array, ""]
+    done: Bool[Array, ""]
+    eta: tuple[Scalar, Scalar, Scalar, Scalar]
+    clamped: Bool[Array, ""]
+    sol: _Sol
+
+
+def solve_point(
+    model: Model,
+    T_ice: Any,
+    omega_ice: Any,
+    lam: Any,
+    stage: Any,
+    *,
+    max_iter: int | None = None,
+) -> PointState:
+    """Solve one operating point (pure JAX; vmappable, jittable). ``stage`` is the 0-based stage index.
+
+    ``max_iter`` (a Python int, static) overrides the parameter file's iteration cap.
+    """
+    dt = model.dtype
+    T_ice = jnp.asarray(T_ice, dt)
+    omega_ice = jnp.asarray(omega_ice, dt)
+    lam = jnp.asarray(lam, dt)
+    stage = jnp.asarray(stage, jnp.int32)
+    one = jnp.ones_like(T_ice)
+    zero_b = jnp.zeros_like(T_ice, dtype=jnp.bool_)
+    eta_one = (one, one, one, one)
+    any_modes = _Modes(*(zero_b,) * 7)
+    # loss-free solution: every efficiency 1 (modes do not matter there), fixes the modes once
+    lossfree = _solve_fixed(model, stage, T_ice, omega_ice, lam, eta_one, any_modes, one, one)
+    modes = _modes_from(lossfree, omega_ice, model.stage_is_carrier[stage])
+    sol0 = _solve_fixed(model, stage, T_ice, omega_ice, lam, eta_one, modes, model.eta_OG, model.eta_gw)
+    cap = model.max_iter if max_iter is None else jnp.asarray(max_iter, jnp.int32)
+
+    def cond(c: _Carry) -> Bool[Array, ""]:
+        return (~c.done) & (c.i < cap)
+
+    def body(c: _Carry) -> _Carry:
+        eta, clamped = _eval_nets(model.nets, c.sol.p, lam, c.sol.omega_u1, c.sol.omega_u2)
+        sol = _solve_fixed(model, stage, T_ice, omega_ice, lam, eta, modes, model.eta_OG, model.eta_gw)
+        change = (
+            _rel(sol.T_pin, c.sol.T_pin, FLOORS["T_pin"])
+            + _rel(sol.omega_pin, c.sol.omega_pin, FLOORS["omega_pin"])
+            + _rel(sol.p, c.sol.p, FLOORS["p"])
+            + _rel(sol.T_ice_effective, c.sol.T_ice_effective, FLOORS["T_ice_effective"])
+        )
+        settled = jnp.asarray(True)
+        for new, old in zip(eta, c.eta, strict=True):
+            change = change + _rel(new, old, FLOORS["eta"])
+            settled = settled & (jnp.abs(new - old) <= ULP_RULE * jnp.spacing(new))
+        done = (change < model.toll) | settled
+        return _Carry(c.i + 1, done, eta, clamped, sol)
+
+    init = _Carry(jnp.zeros_like(cap), zero_b, eta_one, zero_b, sol0)
+    out = lax_while(cond, body, init)
+    s = out.sol
+    P_ice = s.T_ice_effective * omega_ice
+    # no engine power, no efficiency: defined as 0 (T_ice = 0, or geared neutral at the pressure limit)
+    eta_total = jnp.where(P_ice == 0.0, 0.0, s.T_pin * s.omega_pin / jnp.where(P_ice == 0.0, 1.0, P_ice))
+    bits = s.limits | jnp.where(out.clamped, flags.NET_CLAMP, 0) | jnp.where(out.done, 0, flags.NOT_CONVERGED)
+    ev1, em1, ev2, em2 = out.eta
+    return PointState(
+        omega_pin=s.omega_pin,
+        T_pin=s.T_pin,
+        omega_u1=s.omega_u1,
+        omega_u2=s.omega_u2,
+        T_u1=s.T_u1,
+        T_u2=s.T_u2,
+        p=s.p,
+        eta_vol_u1=ev1,
+        eta_mec_u1=em1,
+        eta_vol_u2=ev2,
+        eta_mec_u2=em2,
+        eta_total=eta_total.astype(dt),
+        T_ice_effective=s.T_ice_effective,
+        iterations=out.i.astype(jnp.int32),
+        converged=out.done,
+        limits=bits.astype(jnp.int32),
+    )
+
+
+def lax_while(cond: Any, body: Any, init: _Carry) -> _Carry:
+    """``lax.while_loop`` (kept as one name so the loop is easy to find and to instrument)."""
+    return jax.lax.while_loop(cond, body, init)
