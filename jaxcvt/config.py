@@ -39,6 +39,7 @@ __all__ = [
     "DEFAULT_PARAMS_PATH",
     "Driveline",
     "Engine",
+    "EngineMap",
     "Estimate",
     "Fuel",
     "Grid",
@@ -49,7 +50,9 @@ __all__ = [
     "Parasitic",
     "PowerRegression",
     "Prep",
+    "Sim",
     "Stage",
+    "Traction",
     "Transmission",
     "UnitLosses",
     "load_params",
@@ -288,6 +291,71 @@ class Estimate:
     slip_fit_max: float = param(lo=0.0, hi=1.0, doc="highest slip of the traction fit's range (flag outside)")
 
 
+@dataclass(frozen=True, kw_only=True)
+class Traction:
+    """Wheel-soil traction: seed Eq. (6) coefficients, Brixius mobility, road rolling resistance and slip.
+
+    Eq. (6) ``eta_TE = E exp(F s) + G exp(H s)`` (4WD); Brixius / ASABE D497 with mobility number
+    ``Bn`` (model-notes section 5). The simulator (:mod:`jaxcvt.sim`) also takes the field slip-force
+    relation from Brixius' net traction, and the road slip and rolling resistance from here.
+    Estimation only (not in the tables).
+    """
+
+    E: float = param(lo=-10.0, hi=10.0, doc="Eq. (6) coefficient E (-)")
+    F: float = param(lo=-1000.0, hi=1000.0, doc="Eq. (6) coefficient F (-)")
+    G: float = param(lo=-10.0, hi=10.0, doc="Eq. (6) coefficient G (-)")
+    H: float = param(lo=-1000.0, hi=1000.0, doc="Eq. (6) coefficient H (-)")
+    Bn: float = param(lo=1.0, hi=500.0, doc="Brixius mobility number of the field soil (-)")
+    c_rr_road: float = param(lo=0.0, hi=0.5, doc="rolling resistance coefficient on asphalt (-)")
+    k_slip_road: float = param(lo=0.1, hi=1000.0, doc="road slip stiffness: net traction ratio per unit slip (-)")
+
+
+@dataclass(frozen=True, kw_only=True)
+class EngineMap:
+    """The simulator's engine: reference and friction torque, fuel map, fuel temperature (all estimates).
+
+    Indicated torque ``T_ind = T_brake + T_fric(omega)``, ``T_fric = T_fric_0 + T_fric_2 omega^2``;
+    fuel mass rate ``T_ind omega / (eta_ind(omega) LHV)`` with
+    ``eta_ind = eta_ind_max - eta_ind_curv (omega - omega_eta_opt)^2`` (a Willans line, docs/sim.md).
+    Only :mod:`jaxcvt.sim` reads it.
+    """
+
+    T_ref: float = param(lo=1.0, hi=64255.0, doc="engine reference torque sent in EC1 (SPN 544), N m")
+    T_fric_0: float = param(lo=0.0, hi=2000.0, doc="friction torque at zero speed, N m")
+    T_fric_2: float = param(lo=0.0, hi=1.0, doc="friction torque per speed squared, N m s^2")
+    eta_ind_max: float = param(lo=0.05, hi=0.7, doc="best indicated efficiency (-)")
+    omega_eta_opt: float = param(unit="rpm", lo=300.0, hi=4000.0, doc="engine speed of the best indicated efficiency")
+    eta_ind_curv: float = param(lo=0.0, hi=1e-3, doc="indicated-efficiency drop per (rad/s)^2 off the best speed")
+    LHV: float = param(lo=1e7, hi=1e8, doc="fuel lower heating value, J/kg")
+    theta_amb: float = param(unit="degC", lo=-40.0, hi=60.0, doc="ambient (and cold-start fuel) temperature")
+    dtheta_idle: float = param(lo=0.0, hi=150.0, doc="steady fuel temperature rise at idle, K")
+    dtheta_full: float = param(lo=0.0, hi=150.0, doc="steady fuel temperature rise at full fuel rate, K")
+    tau_theta: float = param(unit="s", lo=1.0, hi=1e5, doc="time constant of the fuel temperature")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Sim:
+    """Synthetic missions: control strategy, vehicle resistances, noise and log timing (:mod:`jaxcvt.sim`)."""
+
+    omega_field: float = param(unit="rpm", lo=500.0, hi=4000.0, doc="field engine speed at light load")
+    omega_field_loaded: float = param(unit="rpm", lo=500.0, hi=4000.0, doc="field engine speed at full power")
+    omega_eco_min: float = param(unit="rpm", lo=500.0, hi=4000.0, doc="lowest engine speed of the economy line")
+    omega_eco_max: float = param(unit="rpm", lo=500.0, hi=4000.0, doc="highest engine speed of the economy line")
+    eco_torque_fraction: float = param(lo=0.1, hi=1.0, doc="economy line: share of the full-load torque used")
+    tau_omega: float = param(unit="s", lo=0.0, hi=10.0, doc="time constant of the engine-speed set point")
+    eta_guess: float = param(lo=0.1, hi=1.0, doc="transmission efficiency assumed before the first solve")
+    newton_iter: int = param(lo=1, hi=100, doc="Newton iterations on (T_ice, lam) per sample")
+    solve_rate: float = param(lo=1.0, hi=100.0, doc="rate at which the solver runs, Hz (interpolated to 100 Hz)")
+    V_standstill: float = param(unit="km/h", lo=0.0, hi=5.0, doc="below this wheel speed the vehicle stands")
+    rot_mass_factor: float = param(lo=0.0, hi=1.0, doc="rotating inertia as a share of the mass (-)")
+    CdA: float = param(lo=0.0, hi=50.0, doc="drag area, m^2")
+    rho_air: float = param(lo=0.5, hi=2.0, doc="air density, kg m^-3")
+    soil: Literal["eq6", "brixius"] = param(doc="'true' traction efficiency of the field: Eq. (6) or Brixius")
+    wft_noise: float = param(lo=0.0, hi=1e5, doc="white noise of each wheel force transducer channel, N (1 sigma)")
+    jitter: float = param(unit="s", lo=0.0, hi=0.01, doc="timing jitter of periodic CAN frames (1 sigma)")
+    background_rate: float = param(lo=0.0, hi=10000.0, doc="total bus load with --background, frames/s")
+
+
 # --------------------------------------------------------------------------- top level
 
 
@@ -306,6 +374,9 @@ class Params:
     parasitic: Parasitic
     fuel: Fuel
     estimate: Estimate
+    traction: Traction
+    engine_map: EngineMap
+    sim: Sim
     source: str = param(default="<string>", doc="file the parameters came from")
     text: str = param(default="", doc="the full parameter file text")
     raw: Mapping[str, Any] = param(default_factory=dict, doc="the parsed TOML as read")
