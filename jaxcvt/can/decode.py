@@ -1,0 +1,519 @@
+"""DBC-driven, vectorised J1939 decoding into SI signal series.
+
+Frames are grouped by (message, source address) with numpy: the PGN of every frame is
+computed at once (:mod:`jaxcvt.can.j1939`), looked up in a PGN table of the DBC's messages, and
+the matching frames are ordered by (message, source) with one stable radix sort. Each group's
+payloads become one ``uint64`` word per frame and every signal is a shift and a mask over the
+whole group; no Python object per frame. Multi-packet messages (EC1 and any payload longer than
+8 bytes) come from :class:`~jaxcvt.can.transport.TransportReassembler` and are decoded the same
+way from their reassembled payloads.
+
+Missing data are NaN, never numbers, and every NaN is counted per (SPN, source) and cause
+(:class:`NanCounts`):
+
+* J1939 not-available / error values (J1939-71): for a field of 8, 16, 24 or 32 bits the top
+  byte decides: 0xFF not available, 0xFE error, 0xFB-0xFD reserved / parameter specific;
+  a field of 2-7 bits is not available when all ones and an error when all ones minus one.
+  One exception: SPN 2978 (EEC3 byte 5) raw 0xFB means "parasitic losses are included in SPN
+  514"; it is kept (as 126 %, :data:`PARASITIC_LOSSES_INCLUDED_PERCENT`).
+* values outside the DBC's [minimum, maximum] (e.g. SPN 4154 raw 8-15);
+* frames too short for the signal (DLC).
+
+Units become SI here through :mod:`jaxcvt.units` (rpm -> rad/s, km/h -> m/s, l/h -> m^3/s,
+degC -> K; percent stays percent; see :mod:`jaxcvt.can.dbc`).
+
+Decoding is incremental: :class:`Decoder` keeps the transport-protocol state and the
+accumulated samples between batches (``feed``), so a log can be decoded chunk by chunk and a
+live bus batch by batch; :func:`decode_frames` and :func:`decode_log` wrap it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from jaxtyping import Float64, UInt8, UInt64
+
+from jaxcvt.can.dbc import DecodePlan, MessagePlan, SignalPlan, load_plan
+from jaxcvt.can.frames import FrameTable
+from jaxcvt.can.j1939 import PGN_BITS, pgn_array
+from jaxcvt.can.transport import TpLimits, TpMessage, TransportReassembler, TransportStats
+from jaxcvt.errors import CanDecodeError
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from jaxcvt.config import Can, Params
+
+__all__ = [
+    "ENGINE_PGNS",
+    "PARASITIC_LOSSES_INCLUDED_PERCENT",
+    "TRANSMISSION_PGNS",
+    "DecodeStats",
+    "DecodedLog",
+    "Decoder",
+    "NanCounts",
+    "SignalSeries",
+    "decode_frames",
+    "decode_log",
+    "extract_raw",
+]
+
+#: SPN 2978 raw 0xFB ("losses included in SPN 514") decodes to 251 - 125 = 126 %.
+PARASITIC_LOSSES_INCLUDED_PERCENT = 126.0
+#: SPNs whose raw 0xFB (parameter specific) is a meaningful value, not missing data.
+_KEEP_PARAMETER_SPECIFIC = frozenset({2978})
+#: PGNs whose default source is ``[can] engine_source``: EEC1, EEC3, EC1, LFE1, ET1, fuel temperature.
+ENGINE_PGNS = frozenset({61444, 65247, 65251, 65266, 65262, 64740})
+#: PGNs whose default source is ``[can] transmission_source``: ETC1.
+TRANSMISSION_PGNS = frozenset({61442})
+# Relative slack of the DBC range check (scales such as 0.05 are not exact in binary).
+_RANGE_SLACK = 1e-9
+
+
+@dataclass(frozen=True)
+class SignalSeries:
+    """One SPN from one source, at its own timestamps, in SI units (NaN = not available or error)."""
+
+    spn: int
+    pgn: int
+    source_address: int
+    name: str
+    unit: str
+    time: Float64[np.ndarray, " n"]
+    value: Float64[np.ndarray, " n"]
+
+    def __len__(self) -> int:
+        return int(self.time.shape[0])
+
+
+@dataclass
+class NanCounts:
+    """Why samples of one signal are NaN."""
+
+    not_available: int = 0
+    error: int = 0
+    reserved: int = 0  # 0xFB-0xFD: reserved or parameter-specific indications
+    out_of_range: int = 0  # outside the DBC's [minimum, maximum]
+    short: int = 0  # frame or payload too short for the signal
+
+    @property
+    def total(self) -> int:
+        return self.not_available + self.error + self.reserved + self.out_of_range + self.short
+
+    def add(self, other: NanCounts) -> None:
+        self.not_available += other.not_available
+        self.error += other.error
+        self.reserved += other.reserved
+        self.out_of_range += other.out_of_range
+        self.short += other.short
+
+
+@dataclass
+class DecodeStats:
+    """What the decoder saw: frames, messages per (PGN, source), TP sessions, NaN counts."""
+
+    frames: int = 0
+    frames_standard: int = 0  # 11-bit frames (J1939 uses 29-bit ids; not decoded)
+    frames_error_or_remote: int = 0
+    frames_decoded: int = 0  # single frames of a DBC message
+    messages: dict[tuple[int, int], int] = field(default_factory=dict)  # (pgn, sa) -> messages decoded
+    tp_messages: dict[tuple[int, int], int] = field(default_factory=dict)  # of those, via transport protocol
+    pgns_seen: dict[tuple[int, int], int] = field(default_factory=dict)  # every (pgn, sa) on the bus
+    samples: dict[tuple[int, int], int] = field(default_factory=dict)  # (spn, sa) -> samples
+    nan_counts: dict[tuple[int, int], NanCounts] = field(default_factory=dict)  # (spn, sa) -> causes
+    nan_counts_unnamed: dict[tuple[str, int], NanCounts] = field(default_factory=dict)  # signals without SPN
+    tp: TransportStats = field(default_factory=TransportStats)
+    time_start: float = float("nan")
+    time_end: float = float("nan")
+    unsupported: tuple[str, ...] = ()
+    unconverted_units: tuple[str, ...] = ()
+    duplicate_spns: tuple[str, ...] = ()
+    chosen_sources: dict[int, int] = field(default_factory=dict)  # spn -> sa picked by "busiest source"
+
+    @property
+    def nan_total(self) -> int:
+        return sum(c.total for c in self.nan_counts.values())
+
+
+def extract_raw(
+    data: UInt8[np.ndarray, "n width"], sig: SignalPlan, word: UInt64[np.ndarray, " n"] | None = None
+) -> UInt64[np.ndarray, " n"]:
+    """Raw unsigned bit field of ``sig`` for every row of ``data`` (any payload width, either byte order).
+
+    ``word``: the rows' first 8 bytes as little-endian uint64 (a fast path for Intel signals
+    inside the first 8 bytes). ``data`` must be at least ``sig.bytes_needed`` wide.
+    """
+    mask = np.uint64((1 << sig.length) - 1)
+    k0, k1 = sig.byte_span
+    if sig.little_endian:
+        if word is not None and k1 < 8:
+            return (word >> np.uint64(sig.start)) & mask
+        acc = np.zeros(data.shape[0], dtype=np.uint64)
+        for k in range(k0, k1 + 1):
+            acc |= data[:, k].astype(np.uint64) << np.uint64(8 * (k - k0))
+        return (acc >> np.uint64(sig.start - 8 * k0)) & mask
+    # Motorola: start is the MSB (bit start % 8 of byte k0); bytes k0..k1 read as one big-endian number.
+    acc = np.zeros(data.shape[0], dtype=np.uint64)
+    for k in range(k0, k1 + 1):
+        acc = (acc << np.uint64(8)) | data[:, k].astype(np.uint64)
+    msb = (k1 - k0) * 8 + sig.start % 8
+    return (acc >> np.uint64(msb - sig.length + 1)) & mask
+
+
+def _classify_j1939(raw: UInt64[np.ndarray, " n"], sig: SignalPlan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Masks (not available, error, reserved) of the J1939-71 rules for one field."""
+    n = sig.length
+    if sig.signed or n < 2:
+        z = np.zeros(raw.shape[0], dtype=bool)
+        return z, z, z
+    if n >= 8 and n % 8 == 0:
+        top = raw >> np.uint64(n - 8)
+        na = top == 0xFF
+        err = top == 0xFE
+        lo_reserved = 0xFC if sig.spn in _KEEP_PARAMETER_SPECIFIC else 0xFB
+        res = (top >= lo_reserved) & (top <= 0xFD)
+        return na, err, res
+    if n < 8:
+        all_ones = np.uint64((1 << n) - 1)
+        z = np.zeros(raw.shape[0], dtype=bool)
+        return raw == all_ones, raw == all_ones - np.uint64(1), z
+    z = np.zeros(raw.shape[0], dtype=bool)  # 9-15, 17-23 ... bits: no J1939 rule; the DBC range applies
+    return z, z, z
+
+
+def _physical(raw: UInt64[np.ndarray, " n"], sig: SignalPlan) -> Float64[np.ndarray, " n"]:
+    if sig.signed:
+        signed = raw.astype(np.int64)
+        signed = np.where(signed >= (1 << (sig.length - 1)), signed - (1 << sig.length), signed)
+        raw_f = signed.astype(np.float64)
+    else:
+        raw_f = raw.astype(np.float64)
+    # The same float operations as cantools' conversion (raw * scale + offset).
+    return raw_f * sig.scale + sig.offset
+
+
+def _decode_signal(
+    data: UInt8[np.ndarray, "n width"],
+    length: np.ndarray,
+    sig: SignalPlan,
+    word: UInt64[np.ndarray, " n"] | None,
+) -> tuple[Float64[np.ndarray, " n"], NanCounts]:
+    raw = extract_raw(data, sig, word)
+    na, err, res = _classify_j1939(raw, sig)
+    phys = _physical(raw, sig)
+    bad = na | err | res
+    out_of_range = np.zeros_like(bad)
+    lo, hi = sig.minimum, sig.maximum
+    if lo is not None and hi is not None and lo < hi:
+        slack = _RANGE_SLACK * max(abs(lo), abs(hi), abs(sig.scale))
+        out_of_range = ~bad & ((phys < lo - slack) | (phys > hi + slack))
+    short = length < sig.bytes_needed
+    # A short frame's padding is not data: it wins over every other cause.
+    na, err, res, out_of_range = na & ~short, err & ~short, res & ~short, out_of_range & ~short
+    invalid = bad | out_of_range | short
+    value = np.asarray(sig.to_si(phys), dtype=np.float64)
+    value[invalid] = np.nan
+    counts = NanCounts(
+        not_available=int(na.sum()),
+        error=int(err.sum()),
+        reserved=int(res.sum()),
+        out_of_range=int(out_of_range.sum()),
+        short=int(short.sum()),
+    )
+    return value, counts
+
+
+@dataclass
+class _Accumulator:
+    msg: MessagePlan
+    sig: SignalPlan
+    source_address: int
+    times: list[np.ndarray] = field(default_factory=list)
+    values: list[np.ndarray] = field(default_factory=list)
+    nan: NanCounts = field(default_factory=NanCounts)
+
+    def series(self) -> SignalSeries:
+        t = np.concatenate(self.times) if self.times else np.zeros(0)
+        v = np.concatenate(self.values) if self.values else np.zeros(0)
+        if t.size > 1 and np.any(np.diff(t) < 0):  # TP messages merged with single frames
+            order = np.argsort(t, kind="stable")
+            t, v = t[order], v[order]
+        return SignalSeries(
+            spn=self.sig.spn if self.sig.spn is not None else -1,
+            pgn=self.msg.pgn,
+            source_address=self.source_address,
+            name=f"{self.msg.name}.{self.sig.name}",
+            unit=self.sig.si_unit,
+            time=t,
+            value=v,
+        )
+
+
+class DecodedLog:
+    """Decoded signals of a log: ``series[(spn, source_address)]``, ``unnamed[(name, sa)]``, ``stats``."""
+
+    def __init__(
+        self,
+        series: dict[tuple[int, int], SignalSeries],
+        stats: DecodeStats,
+        plan: DecodePlan,
+        can_config: Can | None = None,
+        unnamed: dict[tuple[str, int], SignalSeries] | None = None,
+    ) -> None:
+        self.series = series
+        self.stats = stats
+        self.plan = plan
+        self.can_config = can_config
+        self.unnamed = unnamed or {}
+
+    def sources(self, spn: int) -> list[int]:
+        """Source addresses that sent ``spn``."""
+        return sorted(sa for (s, sa) in self.series if s == spn)
+
+    def default_source(self, spn: int) -> int:
+        """The configured source of ``spn`` (``[can]``; -1: the busiest)."""
+        cfg = self.can_config
+        pgn = next((s.pgn for (k, _), s in self.series.items() if k == spn), None)
+        if cfg is None:
+            from jaxcvt.config import Can
+
+            cfg = Can()
+        if pgn in ENGINE_PGNS:
+            return cfg.engine_source
+        if pgn in TRANSMISSION_PGNS:
+            return cfg.transmission_source
+        return cfg.vehicle_source
+
+    def get(self, spn: int, source_address: int | None = None) -> SignalSeries | None:
+        """The series of ``spn`` from ``source_address`` (None: the configured source; -1: the busiest).
+
+        Returns None when that source did not send the SPN (``sources(spn)`` lists who did).
+        """
+        sa = self.default_source(spn) if source_address is None else source_address
+        if sa == -1:
+            candidates = [(len(s), -k[1]) for k, s in self.series.items() if k[0] == spn]
+            if not candidates:
+                return None
+            sa = -max(candidates)[1]
+            self.stats.chosen_sources[spn] = sa
+        return self.series.get((spn, sa))
+
+    def to_long_frame(self) -> pd.DataFrame:
+        """Long form of every SPN series: ``time`` (s), ``source_address``, ``pgn``, ``spn``, ``value`` (SI)."""
+        import pandas as pd
+
+        parts = [s for s in self.series.values() if len(s)]
+        if not parts:
+            return pd.DataFrame(
+                {
+                    "time": np.zeros(0),
+                    "source_address": np.zeros(0, np.int16),
+                    "pgn": np.zeros(0, np.int32),
+                    "spn": np.zeros(0, np.int32),
+                    "value": np.zeros(0),
+                }
+            )
+        time = np.concatenate([s.time for s in parts])
+        order = np.argsort(time, kind="stable")
+        return pd.DataFrame(
+            {
+                "time": time[order],
+                "source_address": np.concatenate([np.full(len(s), s.source_address, np.int16) for s in parts])[order],
+                "pgn": np.concatenate([np.full(len(s), s.pgn, np.int32) for s in parts])[order],
+                "spn": np.concatenate([np.full(len(s), s.spn, np.int32) for s in parts])[order],
+                "value": np.concatenate([s.value for s in parts])[order],
+            }
+        )
+
+
+class Decoder:
+    """Incremental decoder: ``feed`` batches of frames in time order, then ``finish``."""
+
+    def __init__(self, dbc: Any = None, can_config: Can | None = None) -> None:
+        self.plan = load_plan(dbc)
+        self.can_config = can_config
+        limits = TpLimits()
+        if can_config is not None:
+            limits = TpLimits(max_sessions=can_config.tp_max_sessions, max_open_bytes=can_config.tp_max_open_bytes)
+        ext = [m for m in self.plan.messages if m.is_extended]
+        self._messages = ext
+        self._lut = np.full(1 << PGN_BITS, -1, dtype=np.int32)
+        for i, m in enumerate(ext):
+            self._lut[m.pgn] = i
+        self._key_dtype = np.uint16 if len(ext) < 255 else np.int64
+        unsupported = list(self.plan.unsupported)
+        unsupported += [
+            f"{m.name}: 11-bit standard frame message (not decoded)" for m in self.plan.messages if not m.is_extended
+        ]
+        self.stats = DecodeStats(
+            unsupported=tuple(unsupported),
+            unconverted_units=self.plan.unconverted_units,
+            duplicate_spns=self.plan.duplicate_spns,
+        )
+        self.tp = TransportReassembler(limits, pgn_filter=[m.pgn for m in ext])
+        self.stats.tp = self.tp.stats
+        self._acc: dict[tuple[int, int, int], _Accumulator] = {}
+        self._finished = False
+
+    # ---------------------------------------------------------------- batches
+
+    def feed(self, frames: FrameTable) -> dict[tuple[int, int], tuple[np.ndarray, np.ndarray]]:
+        """Decode one batch; returns this batch's new samples ``{(spn, sa): (time, value)}``."""
+        if self._finished:
+            raise CanDecodeError("Decoder.feed after finish(): start a new Decoder")
+        n = len(frames)
+        st = self.stats
+        st.frames += n
+        if n == 0:
+            return {}
+        if not np.isfinite(st.time_start):
+            st.time_start = float(frames.timestamp[0])
+        st.time_end = float(frames.timestamp[-1])
+        flags_bad = frames.is_error | frames.is_remote
+        usable = frames.is_extended & ~flags_bad
+        st.frames_error_or_remote += int(flags_bad.sum())
+        st.frames_standard += int((~frames.is_extended & ~flags_bad).sum())
+        ids = frames.arbitration_id
+        pgn = pgn_array(ids)
+        self._count_seen(pgn[usable], ids[usable])
+        new: dict[tuple[int, int], tuple[list[np.ndarray], list[np.ndarray]]] = {}
+
+        midx = self._lut[pgn]
+        midx[~usable] = -1
+        sel = np.flatnonzero(midx >= 0)
+        if sel.size:
+            key = (midx[sel] * 256 + (ids[sel] & 0xFF)).astype(self._key_dtype)
+            order = np.argsort(key, kind="stable")  # radix sort for uint16 keys
+            rows = sel[order]
+            skey = key[order]
+            cuts = np.flatnonzero(skey[1:] != skey[:-1]) + 1
+            starts = np.concatenate(([0], cuts))
+            ends = np.concatenate((cuts, [rows.size]))
+            st.frames_decoded += int(rows.size)
+            for a, b in zip(starts.tolist(), ends.tolist(), strict=True):
+                k = int(skey[a])
+                m, sa = k // 256, k % 256
+                r = rows[a:b]
+                self._decode_group(m, sa, frames.timestamp[r], frames.data[r], frames.length[r], new, tp=False)
+
+        tp_msgs = self.tp.feed_frames(frames)
+        if tp_msgs:
+            self._decode_tp(tp_msgs, new)
+        return {k: (np.concatenate(t), np.concatenate(v)) for k, (t, v) in new.items()}
+
+    def _count_seen(self, pgn: np.ndarray, ids: np.ndarray) -> None:
+        if pgn.size == 0:
+            return
+        key = (pgn.astype(np.int64) << 8) | (ids & 0xFF).astype(np.int64)
+        uniq, counts = np.unique(key, return_counts=True)
+        seen = self.stats.pgns_seen
+        for k, c in zip(uniq.tolist(), counts.tolist(), strict=True):
+            kk = (k >> 8, k & 0xFF)
+            seen[kk] = seen.get(kk, 0) + c
+
+    def _decode_group(
+        self,
+        m: int,
+        sa: int,
+        time: np.ndarray,
+        data: np.ndarray,
+        length: np.ndarray,
+        new: dict[tuple[int, int], tuple[list[np.ndarray], list[np.ndarray]]],
+        *,
+        tp: bool,
+    ) -> None:
+        msg = self._messages[m]
+        st = self.stats
+        mk = (msg.pgn, sa)
+        st.messages[mk] = st.messages.get(mk, 0) + int(time.size)
+        if tp:
+            st.tp_messages[mk] = st.tp_messages.get(mk, 0) + int(time.size)
+        need = max((s.bytes_needed for s in msg.signals), default=0)
+        if data.shape[1] < need:
+            data = np.pad(data, ((0, 0), (0, need - data.shape[1])))
+        word = None
+        if data.shape[1] >= 8:
+            word = np.ascontiguousarray(data[:, :8]).view("<u8").reshape(-1)
+        for j, sig in enumerate(msg.signals):
+            value, counts = _decode_signal(data, length, sig, word)
+            acc = self._acc.get((m, j, sa))
+            if acc is None:
+                acc = self._acc[(m, j, sa)] = _Accumulator(msg, sig, sa)
+            acc.times.append(time)
+            acc.values.append(value)
+            acc.nan.add(counts)
+            if sig.spn is not None:
+                slot = new.setdefault((sig.spn, sa), ([], []))
+                slot[0].append(time)
+                slot[1].append(value)
+
+    def _decode_tp(
+        self, msgs: list[TpMessage], new: dict[tuple[int, int], tuple[list[np.ndarray], list[np.ndarray]]]
+    ) -> None:
+        groups: dict[tuple[int, int], list[TpMessage]] = {}
+        for msg in msgs:
+            m = int(self._lut[msg.pgn])
+            if m >= 0:
+                groups.setdefault((m, msg.source_address), []).append(msg)
+        for (m, sa), group in groups.items():
+            width = max(8, max(len(g.payload) for g in group))
+            data = np.zeros((len(group), width), dtype=np.uint8)
+            for i, g in enumerate(group):
+                data[i, : len(g.payload)] = np.frombuffer(g.payload, dtype=np.uint8)
+            time = np.array([g.time for g in group], dtype=np.float64)
+            length = np.array([len(g.payload) for g in group], dtype=np.int64)
+            self._decode_group(m, sa, time, data, length, new, tp=True)
+
+    # ---------------------------------------------------------------- end
+
+    def finish(self) -> DecodedLog:
+        """End of the log: open TP sessions are counted; the series are assembled."""
+        self._finished = True
+        self.tp.finish()
+        series: dict[tuple[int, int], SignalSeries] = {}
+        unnamed: dict[tuple[str, int], SignalSeries] = {}
+        for acc in self._acc.values():
+            s = acc.series()
+            if acc.sig.spn is not None:
+                series[(acc.sig.spn, acc.source_address)] = s
+                self.stats.samples[(acc.sig.spn, acc.source_address)] = len(s)
+                self.stats.nan_counts[(acc.sig.spn, acc.source_address)] = acc.nan
+            else:
+                unnamed[(s.name, acc.source_address)] = s
+                self.stats.nan_counts_unnamed[(s.name, acc.source_address)] = acc.nan
+        series = dict(sorted(series.items()))
+        return DecodedLog(series, self.stats, self.plan, self.can_config, unnamed)
+
+
+def decode_frames(
+    frames: FrameTable | Iterable[FrameTable], dbc: Any = None, can_config: Can | None = None
+) -> DecodedLog:
+    """Decode a frame table, or an iterable of tables (chunks of one log, in time order)."""
+    decoder = Decoder(dbc, can_config)
+    for chunk in [frames] if isinstance(frames, FrameTable) else frames:
+        decoder.feed(chunk)
+    return decoder.finish()
+
+
+def decode_log(
+    path: str | Path,
+    *,
+    dbc: Any = None,
+    params: Params | None = None,
+    skip_bad: bool = False,
+    fmt: str | None = None,
+    report: Any = None,
+    chunk_frames: int = 1_000_000,
+) -> DecodedLog:
+    """Read a log in chunks (:func:`jaxcvt.can.readers.iter_log`) and decode it."""
+    from jaxcvt.can.readers import iter_log
+
+    can_config = params.can if params is not None else None
+    decoder = Decoder(dbc, can_config)
+    for chunk in iter_log(path, fmt=fmt, skip_bad=skip_bad, chunk_frames=chunk_frames, report=report):
+        decoder.feed(chunk)
+    return decoder.finish()
