@@ -37,6 +37,7 @@ from jaxcvt.errors import ConfigError
 
 __all__ = [
     "DEFAULT_PARAMS_PATH",
+    "Can",
     "Driveline",
     "Engine",
     "EngineMap",
@@ -292,6 +293,23 @@ class Estimate:
 
 
 @dataclass(frozen=True, kw_only=True)
+class Can:
+    """CAN decoding (:mod:`jaxcvt.can.decode`, docs/can.md): which source address feeds each signal, TP caps.
+
+    Several ECUs may send the same PGN; their samples are kept apart, and these keys say which source a
+    signal is taken from by default. -1 means: the source that sent that signal most often (reported).
+    """
+
+    engine_source: int = param(default=0, lo=-1, hi=253, doc="source of EEC1, EEC3, EC1, LFE1, ET1, fuel temp")
+    transmission_source: int = param(default=3, lo=-1, hi=253, doc="source of ETC1 (transmission)")
+    vehicle_source: int = param(default=-1, lo=-1, hi=253, doc="source of CCVS1, WBSD, GBSD, VDS, CM3, PTODE")
+    tp_max_sessions: int = param(default=64, lo=1, hi=65536, doc="transport-protocol sessions open at once")
+    tp_max_open_bytes: int = param(
+        default=114240, lo=9, hi=1 << 30, doc="announced bytes of all open transport sessions together"
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
 class Traction:
     """Wheel-soil traction: seed Eq. (6) coefficients, Brixius mobility, road rolling resistance and slip.
 
@@ -377,6 +395,7 @@ class Params:
     traction: Traction
     engine_map: EngineMap
     sim: Sim
+    can: Can = param(default_factory=Can, doc="CAN decoding: source addresses, transport-protocol caps")
     source: str = param(default="<string>", doc="file the parameters came from")
     text: str = param(default="", doc="the full parameter file text")
     raw: Mapping[str, Any] = param(default_factory=dict, doc="the parsed TOML as read")
