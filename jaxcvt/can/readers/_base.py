@@ -1,0 +1,103 @@
+"""What every reader shares: the read report and the context that turns damage into errors or counts."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ...errors import LogFormatError
+
+__all__ = ["MAX_LOCATIONS", "ReadContext", "ReadReport"]
+
+#: How many damage locations a report keeps (the counts go on).
+MAX_LOCATIONS = 10
+
+
+@dataclass
+class ReadReport:
+    """What a read found: frames, damage (counted, with the first few locations) and notes.
+
+    ``bad_lines`` (text formats) and ``bad_objects`` (binary formats) count records that could not
+    be parsed and were left out (only with ``skip_bad=True``; otherwise the first one raises).
+    ``backwards_time`` counts frames whose timestamp is earlier than an earlier frame's (left out
+    with ``skip_bad=True``). ``skipped`` counts records that are valid but not CAN frames (comments,
+    header lines, other BLF object types, LIN groups), which are not damage.
+    """
+
+    path: str = ""
+    fmt: str = ""
+    frames: int = 0
+    bad_lines: int = 0
+    bad_objects: int = 0
+    bad_locations: list[str] = field(default_factory=list)
+    truncated: bool = False
+    truncated_at: str = ""
+    backwards_time: int = 0
+    backwards_locations: list[str] = field(default_factory=list)
+    skipped: int = 0
+    channel_names: dict[int, str] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def damaged(self) -> bool:
+        return bool(self.bad_lines or self.bad_objects or self.truncated or self.backwards_time)
+
+    def summary(self) -> str:
+        """A few lines for a CLI to print."""
+        lines = [f"{self.path}: {self.frames} frames ({self.fmt})"]
+        if self.bad_lines:
+            lines.append(f"  bad lines left out: {self.bad_lines} (first: {'; '.join(self.bad_locations[:3])})")
+        if self.bad_objects:
+            lines.append(f"  bad objects left out: {self.bad_objects} (first: {'; '.join(self.bad_locations[:3])})")
+        if self.truncated:
+            lines.append(f"  truncated: {self.truncated_at}")
+        if self.backwards_time:
+            lines.append(
+                f"  frames with time running backwards left out: {self.backwards_time} "
+                f"(first: {'; '.join(self.backwards_locations[:3])})"
+            )
+        if self.skipped:
+            lines.append(f"  records that are not CAN frames (comments, events, other objects): {self.skipped}")
+        lines.extend(f"  note: {n}" for n in self.notes)
+        return "\n".join(lines)
+
+
+class ReadContext:
+    """The file being read, the ``skip_bad`` policy and the report damage goes into."""
+
+    def __init__(self, path: Path, fmt: str, skip_bad: bool, report: ReadReport) -> None:
+        self.path = path
+        self.fmt = fmt
+        self.skip_bad = skip_bad
+        self.report = report
+        self.bytes_read = 0
+        #: The format the file's first bytes look like (a hint for mislabelled files).
+        self.sniffed: str | None = None
+        report.path = str(path)
+        report.fmt = fmt
+
+    def error(self, where: str, what: str, hint: str = "") -> LogFormatError:
+        msg = f"{self.path}: {where}: {what}"
+        if self.sniffed is not None and self.sniffed != self.fmt:
+            hint = f"the file looks like a {self.sniffed} log, not {self.fmt}: rename it or pass fmt={self.sniffed!r}"
+        msg += f"; {hint}" if hint else (" (read it with skip_bad=True / --skip-bad to leave such records out)")
+        return LogFormatError(msg)
+
+    def bad(self, where: str, what: str, count: int = 1, kind: str = "line") -> None:
+        """A record that cannot be parsed: raise, or with ``skip_bad`` count it and go on."""
+        if not self.skip_bad:
+            raise self.error(where, what)
+        rep = self.report
+        if kind == "line":
+            rep.bad_lines += count
+        else:
+            rep.bad_objects += count
+        if len(rep.bad_locations) < MAX_LOCATIONS:
+            rep.bad_locations.append(f"{where}: {what}")
+
+    def truncated(self, where: str) -> None:
+        """The file ends inside a record or its compression is damaged."""
+        if not self.skip_bad:
+            raise self.error(where, "the file is truncated or its compressed data is damaged")
+        self.report.truncated = True
+        self.report.truncated_at = where

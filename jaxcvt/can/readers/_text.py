@@ -1,0 +1,271 @@
+"""Vectorised parsing of text logs: whole byte blocks at once, no Python object per line.
+
+A block of complete lines becomes one ``uint8`` array. Lines and whitespace-separated tokens
+are found with a few array passes; hexadecimal and decimal fields are parsed column by column
+over all lines at once. Decimal numbers are converted exactly the way Python's ``float()``
+does (correctly rounded): a field of at most 15 significant digits is an integer ``N < 2**53``
+over ``10**k``, both exact in float64, so one IEEE division rounds correctly (Clinger's fast
+path). Anything else (exponents, more digits) falls back to ``float()`` for just those fields.
+"""
+
+from __future__ import annotations
+
+import gzip
+import zlib
+from collections.abc import Iterator
+from typing import BinaryIO
+
+import numpy as np
+from jaxtyping import Bool, Float64, Int64, UInt8, UInt64
+
+from ._base import ReadContext
+
+__all__ = [
+    "HEX_LUT",
+    "gather",
+    "iter_text_blocks",
+    "line_bounds",
+    "parse_decimal",
+    "parse_hex",
+    "parse_hex_bytes",
+    "token_bytes",
+    "tokenize",
+]
+
+#: Hex digit value of every byte; 255 for a byte that is not a hex digit.
+HEX_LUT = np.full(256, 255, dtype=np.uint8)
+for _i, _c in enumerate(b"0123456789abcdef"):
+    HEX_LUT[_c] = _i
+for _i, _c in enumerate(b"ABCDEF"):
+    HEX_LUT[_c] = 10 + _i
+
+_IS_SPACE = np.zeros(256, dtype=bool)
+_IS_SPACE[[9, 10, 11, 12, 13, 32]] = True
+
+BLOCK_BYTES = 16 * 1024 * 1024
+
+
+def iter_text_blocks(
+    stream: BinaryIO, ctx: ReadContext, block_bytes: int = BLOCK_BYTES
+) -> Iterator[tuple[UInt8[np.ndarray, " nbytes"], int]]:
+    """Blocks of whole lines and the 1-based number of each block's first line.
+
+    A damaged gzip stream ends the file: an error, or with ``skip_bad`` the report's
+    ``truncated`` flag and whatever was read before the damage.
+    """
+    line_no = 1
+    tail = b""
+    while True:
+        try:
+            chunk = stream.read(block_bytes)
+        except (EOFError, OSError, zlib.error, gzip.BadGzipFile) as exc:
+            ctx.truncated(f"the compressed stream is damaged after {ctx.bytes_read} bytes ({exc})")
+            chunk = b""
+        if not chunk:
+            if tail:
+                yield np.frombuffer(tail, dtype=np.uint8), line_no
+            return
+        ctx.bytes_read += len(chunk)
+        data = tail + chunk if tail else chunk
+        cut = data.rfind(b"\n")
+        if cut < 0:
+            tail = data
+            continue
+        block, tail = data[: cut + 1], data[cut + 1 :]
+        yield np.frombuffer(block, dtype=np.uint8), line_no
+        line_no += block.count(b"\n")
+
+
+def line_bounds(buf: UInt8[np.ndarray, " nbytes"]) -> tuple[Int64[np.ndarray, " n"], Int64[np.ndarray, " n"]]:
+    """Start and end (exclusive, without the newline and a trailing ``\\r``) of every line."""
+    nl = np.flatnonzero(buf == 10)
+    if buf.size and buf[-1] != 10:
+        nl = np.append(nl, buf.size)
+    starts = np.empty(nl.size, dtype=np.int64)
+    if nl.size:
+        starts[0] = 0
+        starts[1:] = nl[:-1] + 1
+    ends = nl.astype(np.int64)
+    has_cr = (ends > starts) & (buf[np.maximum(ends - 1, 0)] == 13)
+    ends = ends - has_cr
+    return starts, ends
+
+
+def tokenize(
+    buf: UInt8[np.ndarray, " nbytes"], starts: Int64[np.ndarray, " n"], max_tokens: int
+) -> tuple[Int64[np.ndarray, "n k"], Int64[np.ndarray, "n k"], Int64[np.ndarray, " n"]]:
+    """Whitespace-separated tokens of every line: starts, ends (-1 where absent), count per line."""
+    n = starts.size
+    if buf.size == 0:
+        empty = np.full((n, 1), -1, dtype=np.int64)
+        return empty, empty.copy(), np.zeros(n, dtype=np.int64)
+    space = _IS_SPACE[buf]
+    not_space = ~space
+    prev_space = np.empty_like(space)
+    prev_space[0] = True
+    prev_space[1:] = space[:-1]
+    next_space = np.empty_like(space)
+    next_space[-1] = True
+    next_space[:-1] = space[1:]
+    tok_start = np.flatnonzero(not_space & prev_space)
+    tok_end = np.flatnonzero(not_space & next_space) + 1
+    line = np.searchsorted(starts, tok_start, side="right") - 1
+    first = np.searchsorted(tok_start, starts)
+    rank = np.arange(tok_start.size) - first[line]
+    count = np.bincount(line, minlength=n).astype(np.int64)
+    max_tokens = max(1, min(max_tokens, int(count.max()) if n else 1))
+    keep = rank < max_tokens
+    ts = np.full((n, max_tokens), -1, dtype=np.int64)
+    te = np.full((n, max_tokens), -1, dtype=np.int64)
+    ts[line[keep], rank[keep]] = tok_start[keep]
+    te[line[keep], rank[keep]] = tok_end[keep]
+    return ts, te, count
+
+
+def gather(
+    buf: UInt8[np.ndarray, " nbytes"], start: Int64[np.ndarray, " n"], width: int, pad: int = 32
+) -> UInt8[np.ndarray, "n width"]:
+    """``buf[start + j]`` for j < width as an (n, width) array; ``pad`` past the buffer's end."""
+    idx = start[:, None] + np.arange(width, dtype=np.int64)[None, :]
+    out = np.where(idx < buf.size, buf[np.minimum(idx, buf.size - 1)], np.uint8(pad)) if buf.size else None
+    if out is None:
+        return np.full((start.size, width), pad, dtype=np.uint8)
+    return out.astype(np.uint8, copy=False)
+
+
+def parse_hex(
+    buf: UInt8[np.ndarray, " nbytes"], start: Int64[np.ndarray, " n"], end: Int64[np.ndarray, " n"], max_width: int
+) -> tuple[UInt64[np.ndarray, " n"], Bool[np.ndarray, " n"]]:
+    """Hex numbers in ``buf[start:end]``; ok is False where the field is empty, too wide or not hex."""
+    width = end - start
+    ok = (width >= 1) & (width <= max_width)
+    n = start.size
+    val = np.zeros(n, dtype=np.uint64)
+    if n == 0:
+        return val, ok
+    w = int(min(max_width, max(int(width.max()), 1)))
+    digits = HEX_LUT[gather(buf, start, w)]
+    active = np.arange(w)[None, :] < width[:, None]
+    ok &= ~(active & (digits == 255)).any(axis=1)
+    d = np.where(active, digits, 0).astype(np.uint64)
+    for j in range(w):
+        val = np.where(active[:, j], val * np.uint64(16) + d[:, j], val)
+    return val, ok
+
+
+def parse_hex_bytes(
+    buf: UInt8[np.ndarray, " nbytes"], start: Int64[np.ndarray, " n"], nbytes: Int64[np.ndarray, " n"], width: int
+) -> tuple[UInt8[np.ndarray, "n width"], Bool[np.ndarray, " n"]]:
+    """Contiguous hex pairs (``"0A1B.."``): ``nbytes`` bytes from ``start``, zero-padded to ``width``."""
+    n = start.size
+    if n == 0:
+        return np.zeros((0, width), dtype=np.uint8), np.ones(0, dtype=bool)
+    chars = HEX_LUT[gather(buf, start, 2 * width)]
+    hi, lo = chars[:, 0::2], chars[:, 1::2]
+    active = np.arange(width)[None, :] < nbytes[:, None]
+    ok = ~(active & ((hi == 255) | (lo == 255))).any(axis=1)
+    data = np.where(active, (hi << 4) | lo, 0).astype(np.uint8)
+    return data, ok
+
+
+def token_bytes(
+    buf: UInt8[np.ndarray, " nbytes"],
+    ts: Int64[np.ndarray, "n k"],
+    te: Int64[np.ndarray, "n k"],
+    first: int,
+    width: int,
+) -> tuple[UInt8[np.ndarray, "n width"], Bool[np.ndarray, "n width"]]:
+    """Byte values of the two-digit hex tokens ``first .. first+width-1`` of each line.
+
+    Returns the bytes and, per cell, whether that token is present and a valid two-digit hex number.
+    """
+    n = ts.shape[0]
+    cols = ts[:, first : first + width]
+    if cols.shape[1] < width:
+        cols = np.pad(cols, ((0, 0), (0, width - cols.shape[1])), constant_values=-1)
+        ends = np.pad(te[:, first : first + width], ((0, 0), (0, width - te[:, first:].shape[1])), constant_values=-1)
+    else:
+        ends = te[:, first : first + width]
+    present = cols >= 0
+    safe = np.where(present, cols, 0)
+    hi = HEX_LUT[buf[safe]] if buf.size else np.zeros((n, width), np.uint8)
+    lo = HEX_LUT[buf[np.minimum(safe + 1, max(buf.size - 1, 0))]] if buf.size else hi
+    valid = present & (ends - cols == 2) & (hi != 255) & (lo != 255)
+    data = np.where(valid, (hi << 4) | lo, 0).astype(np.uint8)
+    return data, valid
+
+
+_POW10 = 10.0 ** np.arange(23)
+
+
+def parse_decimal(
+    buf: UInt8[np.ndarray, " nbytes"], start: Int64[np.ndarray, " n"], end: Int64[np.ndarray, " n"]
+) -> tuple[Float64[np.ndarray, " n"], Bool[np.ndarray, " n"]]:
+    """Decimal numbers in ``buf[start:end]``, bit-identical to Python's ``float()``; ok False where invalid."""
+    n = start.size
+    val = np.zeros(n, dtype=np.float64)
+    ok = np.zeros(n, dtype=bool)
+    if n == 0:
+        return val, ok
+    width = end - start
+    w = int(min(max(int(width.max()), 1), 24))
+    ch = gather(buf, start, w)
+    col = np.arange(w)[None, :]
+    active = col < width[:, None]
+    neg = (ch[:, 0] == 45) & (width > 1)
+    body = active & ~(neg[:, None] & (col == 0))
+    isdig = body & (ch >= 48) & (ch <= 57)
+    isdot = body & (ch == 46)
+    ndig = isdig.sum(axis=1)
+    ndot = isdot.sum(axis=1)
+    simple = (width >= 1) & (width <= w) & (ndot <= 1) & (ndig >= 1) & ((isdig | isdot) == body).all(axis=1)
+    simple &= ndig <= 15
+    dotpos = np.where(ndot == 1, np.argmax(isdot, axis=1), w)
+    frac = (isdig & (col > dotpos[:, None])).sum(axis=1)
+    mant = np.zeros(n, dtype=np.int64)
+    d = (ch.astype(np.int64) - 48) * isdig
+    for j in range(w):
+        mant = np.where(isdig[:, j], mant * 10 + d[:, j], mant)
+    val = mant.astype(np.float64) / _POW10[np.minimum(frac, 22)]
+    val = np.where(neg, -val, val)
+    ok = simple.copy()
+    # The rare long or exotic field: Python's float() on just that field.
+    for i in np.flatnonzero(~simple & (width >= 1) & (width <= 64)):
+        text = bytes(buf[start[i] : end[i]])
+        try:
+            val[i] = float(text)
+            ok[i] = bool(np.isfinite(val[i]))
+        except ValueError:
+            ok[i] = False
+    return val, ok
+
+
+def split_fields(
+    buf: UInt8[np.ndarray, " nbytes"],
+    starts: Int64[np.ndarray, " n"],
+    ends: Int64[np.ndarray, " n"],
+    sep: int,
+    max_fields: int,
+) -> tuple[Int64[np.ndarray, "n k"], Int64[np.ndarray, "n k"], Int64[np.ndarray, " n"]]:
+    """Fields of every line split at byte ``sep``: starts, ends (-1 where absent), field count.
+
+    The last kept field runs to the end of the line (it may hold further separators).
+    """
+    n = starts.size
+    seps = np.flatnonzero(buf == sep)
+    line = np.searchsorted(starts, seps, side="right") - 1
+    inside = (line >= 0) & (seps < ends[np.maximum(line, 0)])
+    seps, line = seps[inside], line[inside]
+    first = np.searchsorted(seps, starts)
+    rank = np.arange(seps.size) - first[line]
+    count = np.bincount(line, minlength=n).astype(np.int64) + 1
+    fs = np.full((n, max_fields), -1, dtype=np.int64)
+    fe = np.full((n, max_fields), -1, dtype=np.int64)
+    fs[:, 0] = starts
+    keep = rank < max_fields - 1
+    fe[line[keep], rank[keep]] = seps[keep]
+    fs[line[keep], rank[keep] + 1] = seps[keep] + 1
+    # the last present field of each line ends at the line's end
+    last = np.minimum(count, max_fields) - 1
+    fe[np.arange(n), last] = ends
+    return fs, fe, count

@@ -1,0 +1,252 @@
+"""candump logs (Linux can-utils), both layouts, parsed with numpy over byte blocks.
+
+``candump -L`` lines (python-can's ``CanutilsLogReader`` format)::
+
+    (1436509052.249713) can0 0CF00400#F17D7D0000FFFFFF [R|T]
+    (1436509052.250001) can0 123#R            remote frame (``#R5``: remote with DLC 5)
+    (1436509052.250002) can0 123##1A1B..      CAN FD, the digit after ``##`` the FD flags
+
+and the default text output (optionally with a ``-t`` timestamp first)::
+
+    (1436509052.249713)  can0  0CF00400   [8]  F1 7D 7D 00 00 FF FF FF
+      can0  123   [4]  remote request
+      can0  123  [12]  01 02 .. (CAN FD)
+
+An identifier of more than three hex digits is extended (as python-can decides). An identifier
+with the error flag (0x20000000) and the bus-error class (0x80) is an error frame (id 0, no data,
+no channel, received: as python-can makes it). ``channel``: the interface name's trailing number
+(``can0`` -> 0, ``vcan1`` -> 1; a name that is only digits is that number, as python-can), the
+names are in ``ReadReport.channel_names``. Default-text lines without a timestamp get NaN times.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import BinaryIO
+
+import numpy as np
+from jaxtyping import Int64
+
+from ..frames import FrameTable
+from ._base import ReadContext
+from ._text import (
+    HEX_LUT,
+    gather,
+    iter_text_blocks,
+    line_bounds,
+    parse_decimal,
+    parse_hex,
+    parse_hex_bytes,
+    token_bytes,
+    tokenize,
+)
+
+__all__ = ["FD_LENGTHS", "read_chunks"]
+
+CAN_ERR_FLAG = 0x20000000
+CAN_ERR_BUSERROR = 0x00000080
+#: The data lengths a CAN FD frame can have, indexed by its DLC.
+FD_LENGTHS = np.array([0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64], dtype=np.int64)
+_LEN_TO_DLC = np.full(65, -1, dtype=np.int64)
+_LEN_TO_DLC[FD_LENGTHS] = np.arange(16)
+_NAME_WIDTH = 16
+
+
+class ChannelMap:
+    """Interface name -> channel number, kept over the whole file."""
+
+    def __init__(self, ctx: ReadContext) -> None:
+        self.ctx = ctx
+        self.numbers: dict[bytes, int] = {}
+
+    def number(self, name: bytes) -> int:
+        if name in self.numbers:
+            return self.numbers[name]
+        digits = name[len(name.rstrip(b"0123456789")) :]
+        num = int(digits) if digits and int(digits) < 32000 else -1
+        used = set(self.numbers.values())
+        if num < 0 or num in used:
+            num = max([*used, 99]) + 1
+            self.ctx.report.notes.append(f"interface {name.decode(errors='replace')!r} numbered channel {num}")
+        self.numbers[name] = num
+        self.ctx.report.channel_names[num] = name.decode(errors="replace")
+        return num
+
+    def map(self, names: np.ndarray) -> np.ndarray:
+        uniq, inverse = np.unique(names, return_inverse=True)
+        nums = np.array([self.number(bytes(u).rstrip(b"\0")) for u in uniq], dtype=np.int16)
+        return nums[inverse.reshape(-1)] if uniq.size else np.zeros(0, np.int16)
+
+
+def _names(buf: np.ndarray, s: np.ndarray, e: np.ndarray) -> np.ndarray:
+    chars = gather(buf, s, _NAME_WIDTH, pad=0)
+    chars = np.where(np.arange(_NAME_WIDTH)[None, :] < (e - s)[:, None], chars, 0).astype(np.uint8)
+    return np.ascontiguousarray(chars).view(f"S{_NAME_WIDTH}").reshape(-1)
+
+
+def _parse_block(
+    buf: np.ndarray, first_line: int, ctx: ReadContext, chans: ChannelMap
+) -> tuple[FrameTable, Int64[np.ndarray, " n"]]:
+    starts, _ = line_bounds(buf)
+    line_no = first_line + np.arange(starts.size, dtype=np.int64)
+    ts_, te_, count = tokenize(buf, starts, 80)
+    blank = count == 0
+    n = starts.size
+    ntk = ts_.shape[1]
+
+    def tok(k: int) -> tuple[np.ndarray, np.ndarray]:
+        if k >= ntk:
+            return np.full(n, -1, np.int64), np.full(n, -1, np.int64)
+        return ts_[:, k], te_[:, k]
+
+    s0, e0 = tok(0)
+    safe0 = np.maximum(s0, 0)
+    has_time = (count >= 1) & (buf[safe0] == 40) & (buf[np.maximum(e0 - 1, 0)] == 41) & (e0 - s0 >= 3)
+    t_val, t_ok = parse_decimal(buf, s0 + 1, np.maximum(e0 - 1, s0 + 1))
+    t_ok &= has_time
+    o = has_time.astype(np.int64)  # token offset: 1 when the line starts with a timestamp
+
+    def tok_at(k: np.ndarray | int) -> tuple[np.ndarray, np.ndarray]:
+        kk = np.minimum(np.broadcast_to(np.asarray(k, dtype=np.int64), (n,)), ntk - 1)
+        r = np.arange(n)
+        s, e = ts_[r, kk], te_[r, kk]
+        absent = np.broadcast_to(np.asarray(k), (n,)) >= np.minimum(count, ntk)
+        return np.where(absent, -1, s), np.where(absent, -1, e)
+
+    si, ei = tok_at(o)  # interface
+    sf, ef = tok_at(o + 1)  # -L frame "ID#DATA" or default-text id
+    sb, eb = tok_at(o + 2)  # default text "[n]"
+    hashes = np.flatnonzero(buf == 35)
+    hidx = np.searchsorted(hashes, np.maximum(sf, 0))
+    hpos = np.where(hidx < hashes.size, hashes[np.minimum(hidx, max(hashes.size - 1, 0))], -1) if hashes.size else (
+        np.full(n, -1, np.int64)
+    )
+    is_l = has_time & (count >= 3) & (count <= 4) & (sf >= 0) & (hpos > sf) & (hpos < ef)
+    is_default = ~is_l & (sb >= 0) & (buf[np.maximum(sb, 0)] == 91) & (buf[np.maximum(eb - 1, 0)] == 93)
+
+    ok = ~blank & (is_l | is_default) & (ei - si <= _NAME_WIDTH - 1)
+    reason = np.full(n, "not a candump line", dtype=object)
+    ok_time_needed = is_l | (is_default & has_time)
+    bad_time = ok & ok_time_needed & ~t_ok
+    reason[bad_time] = "bad timestamp"
+    ok &= ~bad_time
+
+    # ---- identifier ----
+    id_end = np.where(is_l, hpos, ef)
+    ident, id_ok = parse_hex(buf, np.maximum(sf, 0), np.maximum(id_end, 0), 8)
+    id_len = id_end - sf
+    extended = id_len > 3
+    id_ok &= extended | (ident <= 0x7FF)
+    reason[ok & ~id_ok] = "bad identifier"
+    ok &= id_ok
+
+    # ---- -L payload ----
+    p = hpos + 1
+    is_fd_l = is_l & (p < ef) & (buf[np.minimum(np.maximum(p, 0), buf.size - 1)] == 35)
+    flags_ch = HEX_LUT[buf[np.minimum(np.maximum(p + 1, 0), buf.size - 1)]]
+    fd_flags_ok = ~is_fd_l | ((p + 1 < ef) & (flags_ch != 255))
+    pdata = np.where(is_fd_l, p + 2, p)
+    first_data = buf[np.minimum(np.maximum(pdata, 0), buf.size - 1)]
+    is_remote_l = is_l & ~is_fd_l & (pdata < ef) & ((first_data == 82) | (first_data == 114))
+    rdlc, rdlc_ok = parse_decimal(buf, pdata + 1, np.maximum(ef, pdata + 1))
+    rdlc = np.where(ef > pdata + 1, rdlc, 0)
+    rdlc_ok = (ef == pdata + 1) | (rdlc_ok & (rdlc == np.floor(rdlc)) & (rdlc >= 0) & (rdlc <= 15))
+    nchar = ef - pdata
+    nbytes_l = np.where(is_remote_l, 0, nchar // 2)
+    l_ok = fd_flags_ok & np.where(is_remote_l, rdlc_ok, nchar % 2 == 0)
+    l_ok &= np.where(is_fd_l, (nbytes_l <= 64) & (_LEN_TO_DLC[np.clip(nbytes_l, 0, 64)] >= 0), nbytes_l <= 8)
+    reason[ok & is_l & ~l_ok] = "impossible DLC or bad data"
+    ok &= ~is_l | l_ok
+    # 4th token: direction R/T
+    s3, e3 = tok_at(o + 2)
+    c3 = buf[np.maximum(s3, 0)] | 0x20
+    dir_ok = ~is_l | (count == 3) | ((e3 - s3 == 1) & ((c3 == ord("r")) | (c3 == ord("t"))))
+    reason[ok & ~dir_ok] = "the fourth field is not R or T"
+    ok &= dir_ok
+    is_rx = ~(is_l & (count == 4) & (c3 == ord("t")))
+
+    # ---- default-text payload ----
+    blen, blen_ok = parse_decimal(buf, sb + 1, np.maximum(eb - 1, sb + 1))
+    blen_ok &= (blen == np.floor(blen)) & (blen >= 0) & (blen <= 64)
+    nbytes_d = np.where(blen_ok, blen, 0).astype(np.int64)
+    first_tok = o + 3
+    sr, er = tok_at(first_tok)
+    is_remote_d = is_default & (sr >= 0) & (er - sr == 6) & (gather(buf, np.maximum(sr, 0), 6, 0) == np.frombuffer(
+        b"remote", np.uint8
+    )).all(axis=1)
+    # candump prints an FD length with two digits ("[08]", "[12]"), a classic one with one ("[8]")
+    fd_d = is_default & ((nbytes_d > 8) | (eb - sb == 4))
+    d_ok = blen_ok & (_LEN_TO_DLC[np.clip(nbytes_d, 0, 64)] >= 0)
+    expected_tokens = np.where(is_remote_d, first_tok + 2, first_tok + nbytes_d)
+    d_ok &= (count == expected_tokens) | (~is_remote_d & (count > expected_tokens))  # -x and ASCII columns after
+    reason[ok & is_default & ~d_ok] = "impossible DLC or wrong number of data bytes"
+    ok &= ~is_default | d_ok
+
+    width = 64 if bool(((is_fd_l | fd_d) & ok).any()) else 8
+    data = np.zeros((n, width), np.uint8)
+    if is_l.any():
+        dl, dl_ok = parse_hex_bytes(buf, np.maximum(pdata, 0), np.where(is_l & ~is_remote_l, nbytes_l, 0), width)
+        data = np.where(is_l[:, None], dl, data)
+        reason[ok & is_l & ~dl_ok] = "data is not hex"
+        ok &= ~is_l | dl_ok
+    if is_default.any():
+        kmax = int(min(width, max(int(nbytes_d[is_default & ~is_remote_d].max(initial=0)), 1)))
+        # tokens are at per-line offsets (o + 3); take the two cases apart
+        dd = np.zeros((n, width), np.uint8)
+        dd_ok = np.ones(n, bool)
+        for off in (0, 1):
+            rows = is_default & ~is_remote_d & (o == off)
+            if rows.any():
+                vals, valid = token_bytes(buf, ts_, te_, off + 3, kmax)
+                need = np.arange(kmax)[None, :] < nbytes_d[:, None]
+                dd[rows, :kmax] = vals[rows]
+                dd_ok[rows] = ~(need & ~valid)[rows].any(axis=1)
+        data = np.where(is_default[:, None], dd, data)
+        reason[ok & is_default & ~dd_ok] = "data bytes are not two-digit hex"
+        ok &= ~is_default | dd_ok
+
+    bad = np.flatnonzero(~ok & ~blank)
+    if bad.size:
+        i = int(bad[0])
+        ctx.bad(f"line {int(line_no[i])}", str(reason[i]), count=bad.size)
+    ctx.report.skipped += int(blank.sum())
+    keep = ok
+    ident = ident.astype(np.uint64)
+    is_err = ((ident & CAN_ERR_FLAG) != 0) & ((ident & CAN_ERR_BUSERROR) != 0)
+    is_fd = np.where(is_l, is_fd_l, fd_d)
+    is_remote = np.where(is_l, is_remote_l, is_remote_d) & ~is_err
+    length = np.where(is_l, nbytes_l, np.where(is_remote_d, 0, nbytes_d))
+    dlc = np.where(is_fd, _LEN_TO_DLC[np.clip(length, 0, 64)], length)
+    dlc = np.where(is_remote, np.where(is_l, rdlc, nbytes_d), dlc)
+    arb = np.where(is_err, 0, ident & 0x1FFFFFFF).astype(np.uint32)
+    length = np.where(is_err, 0, length)
+    dlc = np.where(is_err, 0, dlc)
+    data = np.where(is_err[:, None], 0, data)
+    ts_out = np.where(has_time, t_val, np.nan)
+    channel = chans.map(_names(buf, np.maximum(si[keep], 0), np.maximum(ei[keep], 0)))
+    # python-can makes an error frame with only a time stamp: no channel, received
+    channel = np.where(is_err[keep], -1, channel)
+    is_rx = is_rx | is_err
+    table = FrameTable(
+        timestamp=ts_out[keep].astype(np.float64),
+        arbitration_id=arb[keep],
+        is_extended=np.where(is_err, True, extended)[keep],
+        dlc=dlc[keep].astype(np.uint8),
+        length=length[keep].astype(np.uint8),
+        data=np.ascontiguousarray(data[keep]),
+        channel=channel.astype(np.int16),
+        is_error=is_err[keep],
+        is_remote=is_remote[keep],
+        is_fd=is_fd[keep],
+        is_rx=is_rx[keep],
+    )
+    if bool((is_default & ~has_time & keep).any()) and not any("timestamp" in x for x in ctx.report.notes):
+        ctx.report.notes.append("lines without a timestamp (candump without -t): their times are NaN")
+    return table, line_no[keep]
+
+
+def read_chunks(stream: BinaryIO, ctx: ReadContext) -> Iterator[tuple[FrameTable, Int64[np.ndarray, " n"]]]:
+    """Frame tables (and line numbers) of a candump log."""
+    chans = ChannelMap(ctx)
+    for buf, first in iter_text_blocks(stream, ctx):
+        yield _parse_block(buf, first, ctx, chans)

@@ -1,0 +1,77 @@
+"""python-can as the reference: its messages as a FrameTable, with the documented normalisations.
+
+The readers are tested against python-can's ``LogReader`` (``tests/test_readers_*.py``) and
+measured against it (``benchmarks/readers.py``). The frames are identical except for these
+normalisations, applied here to python-can's messages:
+
+* ``channel``: BLF and ASC store 1-based channel numbers and python-can subtracts one; the
+  FrameTable keeps the format's own number (``frames.py``), so 1 is added back here. A
+  string channel (candump ``can0``) becomes its number in ``channel_names`` (see ``candump.py``);
+  None becomes -1.
+* ``dlc``: python-can's ``Message.dlc`` of a CAN FD frame is its data length in bytes; the
+  FrameTable keeps the DLC code (0-15) in ``dlc`` and the byte count in ``length``.
+* ``data``: bytes past a frame's length are zero in the FrameTable.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable, Mapping
+
+import numpy as np
+
+from ..frames import FrameTable
+
+__all__ = ["from_messages", "python_can_frames"]
+
+_LEN_TO_DLC = {n: i for i, n in enumerate([0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64])}
+
+
+def from_messages(
+    messages: Iterable[object], *, fmt: str, channel_names: Mapping[int, str] | None = None
+) -> FrameTable:
+    """python-can ``Message`` objects as a FrameTable normalised like ``fmt``'s reader (module docstring)."""
+    name_to_num = {v: k for k, v in (channel_names or {}).items()}
+    shift = 1 if fmt in ("blf", "asc") else 0
+    rows = list(messages)
+    n = len(rows)
+    width = 64 if any(len(m.data) > 8 for m in rows) else 8  # type: ignore[attr-defined]
+    data = np.zeros((n, width), np.uint8)
+    cols = {k: np.zeros(n, dtype=t) for k, t in (
+        ("timestamp", np.float64), ("arbitration_id", np.uint32), ("is_extended", bool), ("dlc", np.uint8),
+        ("length", np.uint8), ("channel", np.int16), ("is_error", bool), ("is_remote", bool), ("is_fd", bool),
+        ("is_rx", bool),
+    )}
+    for i, m in enumerate(rows):
+        payload = bytes(m.data or b"")  # type: ignore[attr-defined]
+        data[i, : len(payload)] = np.frombuffer(payload, np.uint8)
+        cols["timestamp"][i] = m.timestamp  # type: ignore[attr-defined]
+        cols["arbitration_id"][i] = m.arbitration_id  # type: ignore[attr-defined]
+        cols["is_extended"][i] = m.is_extended_id  # type: ignore[attr-defined]
+        cols["is_fd"][i] = m.is_fd  # type: ignore[attr-defined]
+        cols["dlc"][i] = _LEN_TO_DLC.get(m.dlc, 255) if m.is_fd else m.dlc  # type: ignore[attr-defined]
+        cols["length"][i] = len(payload)
+        ch = m.channel  # type: ignore[attr-defined]
+        if ch is None:
+            cols["channel"][i] = -1
+        elif isinstance(ch, str):
+            cols["channel"][i] = int(ch) if ch.isdigit() else name_to_num.get(ch, -2)
+        else:
+            cols["channel"][i] = int(ch) + shift
+        cols["is_error"][i] = m.is_error_frame  # type: ignore[attr-defined]
+        cols["is_remote"][i] = m.is_remote_frame  # type: ignore[attr-defined]
+        cols["is_rx"][i] = m.is_rx  # type: ignore[attr-defined]
+    return FrameTable(data=data, **cols)
+
+
+def python_can_frames(
+    path: str | os.PathLike[str], *, fmt: str, channel_names: Mapping[int, str] | None = None
+) -> FrameTable:
+    """The frames python-can's ``LogReader`` reads from ``path``, normalised (slow: one object per frame)."""
+    import can
+
+    reader = can.LogReader(os.fspath(path))
+    try:
+        return from_messages(reader, fmt=fmt, channel_names=channel_names)
+    finally:
+        reader.stop()
