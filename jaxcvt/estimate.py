@@ -82,7 +82,14 @@ ESTIMATE_FLAG_NAMES: dict[int, str] = {
 
 
 class InverseTable(NamedTuple):
-    """The estimation table on uniform axes: T_pin(T_ice, omega_ice, omega_pin) and its limit bits."""
+    """The estimation table on uniform axes, laid out for fast trilinear lookup.
+
+    ``T_pin_pairs[i, j, k] = (T_pin[i, j, k], T_pin[i, j, k + 1])``: one row gather fetches both
+    pinion-speed neighbours, so a sample costs four value gathers and one flag gather.
+    ``cell_flags[i, j, k]`` is the OR of the table's limit bits over the cell's eight corners,
+    plus :data:`FLAG_UNREACHABLE` where any corner is NaN: a sample is judged by its whole
+    interpolation cell.
+    """
 
     T_ice0: Float[Array, ""]
     dT_ice: Float[Array, ""]
@@ -90,8 +97,8 @@ class InverseTable(NamedTuple):
     domega_ice: Float[Array, ""]
     omega_pin0: Float[Array, ""]
     domega_pin: Float[Array, ""]
-    T_pin: Float[Array, "nT nW nP"]
-    limits: Int[Array, "nT nW nP"]
+    T_pin_pairs: Float[Array, "nT nW nPm1 2"]
+    cell_flags: Int[Array, "nTm1 nWm1 nPm1"]
 
     @classmethod
     def from_axes(
@@ -103,20 +110,27 @@ class InverseTable(NamedTuple):
         limits: np.ndarray,
         dtype: jnp.dtype = jnp.float32,
     ) -> InverseTable:
-        """Build from the table's axes (must be uniform) and grids."""
+        """Build from the table's axes (must be uniform, ascending) and its (nT, nW, nP) grids."""
+
         def step(ax: np.ndarray, name: str) -> tuple[float, float]:
             ax = np.asarray(ax, dtype=np.float64)
             d = np.diff(ax)
-            if ax.size < 2 or not np.allclose(d, d[0], rtol=1e-6, atol=0.0) or d[0] <= 0:
+            if ax.size < 2 or d[0] <= 0 or not np.allclose(d, d[0], rtol=1e-6, atol=0.0):
                 raise ValueError(f"inverse table axis {name} must be uniform and ascending")
             return float(ax[0]), float(d[0])
 
         (t0, dt), (w0, dw), (p0, dp) = step(T_ice, "T_ice"), step(omega_ice, "omega_ice"), step(omega_pin, "omega_pin")
+        T_pin = np.asarray(T_pin)
+        limits = np.asarray(limits).astype(np.int32)
+        if T_pin.shape != limits.shape or T_pin.shape != (len(T_ice), len(omega_ice), len(omega_pin)):
+            raise ValueError(f"inverse table grids {T_pin.shape}, {limits.shape} do not match the axes")
+        pairs = np.stack([T_pin[:, :, :-1], T_pin[:, :, 1:]], axis=-1)
+        corner = limits | np.where(np.isnan(T_pin), FLAG_UNREACHABLE, 0).astype(np.int32)
+        cell = corner[:-1, :-1, :-1].copy()
+        for a, b, c in ((0, 0, 1), (0, 1, 0), (0, 1, 1), (1, 0, 0), (1, 0, 1), (1, 1, 0), (1, 1, 1)):
+            cell |= corner[a : a + cell.shape[0], b : b + cell.shape[1], c : c + cell.shape[2]]
         f = lambda v: jnp.asarray(v, dtype=dtype)  # noqa: E731
-        return cls(
-            f(t0), f(dt), f(w0), f(dw), f(p0), f(dp),
-            jnp.asarray(T_pin, dtype=dtype), jnp.asarray(limits, dtype=jnp.int32),
-        )
+        return cls(f(t0), f(dt), f(w0), f(dw), f(p0), f(dp), jnp.asarray(pairs, dtype=dtype), jnp.asarray(cell))
 
 
 def _axis_position(x: Float[Array, ""], x0: Float[Array, ""], dx: Float[Array, ""], n: int) -> tuple:
@@ -130,31 +144,29 @@ def _axis_position(x: Float[Array, ""], x0: Float[Array, ""], dx: Float[Array, "
 def lookup_point(
     table: InverseTable, T_ice: Float[Array, ""], omega_ice: Float[Array, ""], omega_pin: Float[Array, ""]
 ) -> tuple[Float[Array, ""], Int[Array, ""]]:
-    """Trilinear T_pin at one sample and its flags (table bits OR-ed over the cell, out-of-table, unreachable)."""
-    nT, nW, nP = table.T_pin.shape
+    """Trilinear T_pin at one sample and its flags (the cell's table bits, out-of-table, unreachable, missing)."""
+    nT, nW, nPm1, _ = table.T_pin_pairs.shape
     iT, fT, inT = _axis_position(T_ice, table.T_ice0, table.dT_ice, nT)
     iW, fW, inW = _axis_position(omega_ice, table.omega_ice0, table.domega_ice, nW)
-    iP, fP, inP = _axis_position(omega_pin, table.omega_pin0, table.domega_pin, nP)
-    value = jnp.zeros((), table.T_pin.dtype)
-    bits = jnp.zeros((), jnp.int32)
-    for a in (0, 1):  # the eight corners, unrolled at trace time
+    iP, fP, inP = _axis_position(omega_pin, table.omega_pin0, table.domega_pin, nPm1 + 1)
+    pairs = table.T_pin_pairs.reshape(-1, 2)
+    base = (iT * nW + iW) * nPm1 + iP
+    value = jnp.zeros((), table.T_pin_pairs.dtype)
+    for a in (0, 1):  # four row gathers, unrolled at trace time
         for b in (0, 1):
-            for c in (0, 1):
-                w = (fT if a else 1 - fT) * (fW if b else 1 - fW) * (fP if c else 1 - fP)
-                corner = table.T_pin[iT + a, iW + b, iP + c]
-                # a corner with zero weight must not poison the value with its NaN
-                value = value + jnp.where(w > 0, w * corner, 0.0)
-                bits = bits | jnp.where(w > 0, table.limits[iT + a, iW + b, iP + c], 0)
+            row = pairs[base + a * nW * nPm1 + b * nPm1]
+            w = (fT if a else 1 - fT) * (fW if b else 1 - fW)
+            value = value + w * ((1 - fP) * row[0] + fP * row[1])
+    bits = table.cell_flags.reshape(-1)[(iT * (nW - 1) + iW) * nPm1 + iP]
     missing = jnp.isnan(T_ice) | jnp.isnan(omega_ice) | jnp.isnan(omega_pin)
-    inside = inT & inW & inP
-    unreachable = jnp.isnan(value) & inside & ~missing
+    inside = inT & inW & inP & ~missing
+    bits = jnp.where(inside, bits, 0)
     flags = (
         bits
         | jnp.where(inside | missing, 0, FLAG_OUT_OF_TABLE)
-        | jnp.where(unreachable, FLAG_UNREACHABLE, 0)
         | jnp.where(missing, FLAG_MISSING_INPUT, 0)
     )
-    bad = ~inside | missing | unreachable | ((bits & MASKING_TABLE_BITS) != 0)
+    bad = ~inside | ((bits & (MASKING_TABLE_BITS | FLAG_UNREACHABLE)) != 0)
     return jnp.where(bad, jnp.nan, value), flags.astype(jnp.int32)
 
 
