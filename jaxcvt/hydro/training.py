@@ -18,7 +18,6 @@
 from __future__ import annotations
 
 import json
-import math
 import os
 import tempfile
 from collections.abc import Callable, Iterable, Sequence
@@ -167,17 +166,14 @@ def report(maps: HydroMaps, nets_dir: str | Path = SNN_DIR, names: Iterable[str]
 
 
 def select_size(records: Sequence[dict[str, Any]], rel_tol: float = 0.05) -> int:
-    """The seed's rule: the smallest size whose validation RMSE is within ``rel_tol`` of the minimum
-    and stays within it for every larger size tried ("reaches its minimum and stays stable")."""
+    """The seed's rule: the smallest size whose validation RMSE has reached the minimum of the sweep
+    (within ``rel_tol``), so that no larger size improves on it by more than ``rel_tol`` ("reaches its
+    minimum and stays stable"; larger sizes that get worse, overfitting, do not move the choice)."""
     if not records:
         raise ValueError("no sweep records to select from")
     recs = sorted(records, key=lambda r: r["hidden"])
-    best = min(r["rmse_val_pp"] for r in recs)
-    limit = best * (1.0 + rel_tol)
-    for i, r in enumerate(recs):
-        if all(s["rmse_val_pp"] <= limit for s in recs[i:]):
-            return int(r["hidden"])
-    return int(recs[-1]["hidden"])  # pragma: no cover - the minimum itself always qualifies
+    limit = min(r["rmse_val_pp"] for r in recs) * (1.0 + rel_tol)
+    return next(int(r["hidden"]) for r in recs if r["rmse_val_pp"] <= limit)
 
 
 def sweep(
@@ -229,7 +225,3 @@ def format_table(rows: Sequence[dict[str, Any]]) -> str:
             f"{r['max_abs_err_pp']:>10.3f} {'ok' if r['meets_target'] else 'MISSED'}"
         )
     return "\n".join(lines)
-
-
-def _finite(x: float) -> bool:
-    return math.isfinite(x)
