@@ -1,0 +1,393 @@
+"""Build a table file: solve every (T_ice, omega_ice, lam, stage) and stream it into HDF5.
+
+:func:`build_tables` is what ``jaxcvt tables build`` runs. Memory stays bounded: blocks of
+T_ice rows are solved, handed to a writer thread (HDF5 compression overlaps the next solve),
+written and dropped; the inverse table is then built block by block from the rows already in
+the file. :func:`build_or_load_cached` keeps one file per parameter hash in a cache folder.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import fcntl
+import math
+import queue
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from jaxcvt import __version__
+from jaxcvt.config import Params
+from jaxcvt.errors import TableError
+from jaxcvt.tables.engine import BlockResult, GridSolver, iter_stage_blocks, to_device_dtype
+from jaxcvt.tables.grid import GridAxes, grid_axes, omega_pin_axis
+from jaxcvt.tables.inverse import combine_stages, invert_stage
+from jaxcvt.tables.store import FORMAT, FORMAT_VERSION, TableWriter, expected_digest, open_tables
+
+__all__ = ["BuildReport", "build_or_load_cached", "build_tables", "table_digest"]
+
+_INVERSE_INPUTS = ("omega_pin", "T_pin", "eta_total", "p", "converged", "limits")
+
+
+@dataclass
+class BuildReport:
+    """What a build did: where the file is, how long it took, how the points came out."""
+
+    path: Path
+    n_points: int
+    build_s: float
+    solve_s: float
+    compile_s: float
+    write_s: float
+    inverse_s: float
+    n_converged: int
+    n_second_pass: int
+    limit_counts: dict[str, int] = field(default_factory=dict)
+    n_devices: int = 1
+    dtype: str = "float32"
+
+    @property
+    def points_per_s(self) -> float:
+        return self.n_points / self.solve_s if self.solve_s > 0 else math.nan
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "path": str(self.path),
+            "n_points": self.n_points,
+            "build_s": self.build_s,
+            "solve_s": self.solve_s,
+            "compile_s": self.compile_s,
+            "write_s": self.write_s,
+            "inverse_s": self.inverse_s,
+            "points_per_s": self.points_per_s,
+            "converged_share": self.n_converged / max(self.n_points, 1),
+            "second_pass_share": self.n_second_pass / max(self.n_points, 1),
+            "limit_counts": dict(self.limit_counts),
+            "n_devices": self.n_devices,
+            "dtype": self.dtype,
+        }
+
+
+def table_digest(params: Params, *, lossless: bool = False, nets_dir: str | Path | None = None) -> str:
+    """``params_sha256`` of a table: the table-shaping sections plus the nets' weights (or "lossless")."""
+    return expected_digest(params, nets_dir, lossless=lossless)
+
+
+def _stage_attrs(params: Params) -> list[dict[str, Any]]:
+    from jaxcvt.transmission.layout import resolve_stages
+
+    out = []
+    for number, st in enumerate(resolve_stages(params), start=1):
+        out.append(
+            {
+                "member": str(st.member),
+                "tau": float(st.tau),
+                "k": float(st.k),
+                "lam_start": float(st.lam_start),
+                "lam_end": float(st.lam_end),
+                "sweep": "descending" if st.lam_start > st.lam_end else "ascending",
+                "index": int(st.index),
+                "number": number,
+            }
+        )
+    return out
+
+
+def _params_attrs(params: Params) -> dict[str, Any]:
+    """The /params attributes (SI): the schema's required set, plus the solver's model_summary."""
+    from jaxcvt.transmission import model as tmodel
+
+    hy, tr, dl = params.hydrostatic, params.transmission, params.driveline
+    attrs: dict[str, Any] = {
+        "p_max": hy.p_max,
+        "omega_u1_max": hy.omega_u1_max,
+        "omega_u2_max": hy.omega_u2_max,
+        "T_wheels_max": params.limits.T_wheels_max,
+        "rear_axle_ratio": dl.rear_axle_ratio,
+        "rolling_radius_rear": dl.rolling_radius_rear,
+        "tau_I": tr.tau_I,
+        "tau_OG": tr.tau_OG,
+        "tau_RU2": tr.tau_RU2,
+        "D_u1": hy.D_u1,
+        "D_u2": hy.D_u2,
+        "eta_OG": tr.eta_OG,
+        "eta_gw": tr.eta_gw,
+        "eta_m": dl.eta_m,
+        "n_gears_2wd": dl.n_gears_2wd,
+        "n_gears_4wd": dl.n_gears_4wd,
+    }
+    summary = getattr(tmodel, "model_summary", None)
+    if summary is not None:
+        for k, v in summary(params).items():
+            if isinstance(v, int | float | str | bool | np.generic):
+                attrs[str(k)] = v
+    return attrs
+
+
+def _limit_names() -> dict[int, str]:
+    """bit -> constant name in jaxcvt.transmission.flags (``PRESSURE``, ...)."""
+    from jaxcvt.transmission import flags
+
+    names = {getattr(flags, n): n for n in flags.__all__ if isinstance(getattr(flags, n), int) and n != "LIMIT_BITS"}
+    return {int(bit): names.get(bit, f"bit{bit}") for bit in flags.FLAG_NAMES}
+
+
+class _Writer:
+    """Background HDF5 writer: compression of one block overlaps the solve of the next."""
+
+    def __init__(self, writer: TableWriter) -> None:
+        self.writer = writer
+        self.q: queue.Queue[BlockResult | None] = queue.Queue(maxsize=2)
+        self.error: BaseException | None = None
+        self.busy_s = 0.0
+        self.thread = threading.Thread(target=self._run, name="jaxcvt-h5-writer", daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        while True:
+            item = self.q.get()
+            if item is None:
+                return
+            if self.error is not None:
+                continue
+            t0 = time.perf_counter()
+            try:
+                self.writer.write_stage_block(item.stage, item.t0, item.fields)
+            except BaseException as exc:  # re-raised in the main thread by close()
+                self.error = exc
+            self.busy_s += time.perf_counter() - t0
+
+    def put(self, block: BlockResult) -> None:
+        if self.error is not None:
+            raise self.error
+        self.q.put(block)
+
+    def close(self) -> None:
+        self.q.put(None)
+        self.thread.join()
+        if self.error is not None:
+            raise self.error
+
+
+def build_tables(
+    params: Params,
+    out: str | Path,
+    *,
+    dtype: str = "float32",
+    lossless: bool = False,
+    nets_dir: str | Path | None = None,
+    planetary_losses: str | None = None,
+    first_pass_max_iter: int | None = 12,
+    batch_size: int | None = None,
+    block_points: int = 1 << 19,
+    compression: str | None = "gzip",
+    progress: bool = True,
+    axes: GridAxes | None = None,
+) -> BuildReport:
+    """Solve the grid of ``params`` (every stage) and write the table file ``out`` atomically.
+
+    ``lossless`` sets every efficiency to 1 (the physics check of model-notes section 7);
+    ``axes`` overrides the grid of the parameter file (tests use small grids; the file then
+    records those axes, and ``params_sha256`` still hashes the parameter file).
+    """
+    from tqdm.auto import tqdm
+
+    from jaxcvt.transmission.model import make_model, solve_point
+
+    t_build = time.perf_counter()
+    jdtype = to_device_dtype(dtype)
+    np_dtype = np.dtype(dtype)
+    axes = axes if axes is not None else grid_axes(params.grid)
+    stage_attrs = _stage_attrs(params)
+    nets = None
+    if not lossless:
+        from jaxcvt.hydro.snn import load_nets
+
+        nets = load_nets(nets_dir, dtype=jdtype)
+    digest = table_digest(params, lossless=lossless, nets_dir=nets_dir)
+    model = make_model(params, nets, dtype=jdtype, lossless=lossless, planetary_losses=planetary_losses)
+    solver = GridSolver(
+        model,
+        solve_point,
+        batch_size=batch_size or params.grid.batch_size,
+        max_iter=params.grid.max_iter,
+        first_pass_max_iter=first_pass_max_iter,
+    )
+    import jax
+
+    root = {
+        "format": FORMAT,
+        "format_version": np.int32(FORMAT_VERSION),
+        "jaxcvt_version": __version__,
+        "params_toml": params.text,
+        "params_source": str(params.source),
+        "params_sha256": digest,
+        "dtype": dtype,
+        "toll": float(params.grid.toll),
+        "max_iter": np.int32(params.grid.max_iter),
+        "first_pass_max_iter": np.int32(solver.first_cap),
+        "lossless": bool(lossless),
+        "planetary_losses": str(planetary_losses or params.transmission.planetary_losses),
+        "created_utc": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "jax_version": jax.__version__,
+        "device": str(solver.devices[0].device_kind) + f" x{solver.n_dev}",
+    }
+    n_total = axes.n_points * len(stage_attrs)
+    flag_names = _limit_names()
+    limit_counts = dict.fromkeys(flag_names, 0)
+    n_conv = 0
+    omega_pin_max = -math.inf
+    with TableWriter(
+        out,
+        T_ice=axes.T_ice,
+        omega_ice=axes.omega_ice,
+        lam=axes.lam,
+        float_dtype=np_dtype,
+        root_attrs=root,
+        params_attrs=_params_attrs(params),
+        stage_attrs=stage_attrs,
+        compression=compression,
+    ) as writer:
+        bg = _Writer(writer)
+        try:
+            with tqdm(total=n_total, unit="pt", unit_scale=True, desc="tables", disable=not progress) as bar:
+                blocks = iter_stage_blocks(
+                    solver,
+                    axes.T_ice,
+                    axes.omega_ice,
+                    axes.lam,
+                    [int(a["index"]) for a in stage_attrs],
+                    dtype=np_dtype,
+                    block_points=block_points,
+                    on_block=bar.update,
+                )
+                for block in blocks:
+                    f = block.fields
+                    n_conv += int(np.count_nonzero(f["converged"]))
+                    lim = f["limits"]
+                    for bit in limit_counts:
+                        limit_counts[bit] += int(np.count_nonzero(lim & bit))
+                    w = f["omega_pin"]
+                    if np.isfinite(w).any():
+                        omega_pin_max = max(omega_pin_max, float(np.nanmax(w)))
+                    bg.put(block)
+        finally:
+            bg.close()
+        t_inv = time.perf_counter()
+        _write_inverse(writer, stage_attrs, axes, omega_pin_max, params.grid.omega_pin_step, progress)
+        inverse_s = time.perf_counter() - t_inv
+        stats = solver.stats
+        n_points = axes.n_points * len(stage_attrs)
+        writer.set_attrs(
+            {
+                "n_points": np.int64(n_points),
+                "converged_share": n_conv / n_points,
+                "second_pass_share": stats.n_second_pass / max(stats.n_points, 1),
+                "solve_s": stats.solve_s,
+                "compile_s": stats.compile_s,
+                "build_s": time.perf_counter() - t_build,
+                **{f"count_{flag_names[bit]}": np.int64(c) for bit, c in limit_counts.items()},
+            }
+        )
+        path = writer.commit()
+    return BuildReport(
+        path=path,
+        n_points=n_points,
+        build_s=time.perf_counter() - t_build,
+        solve_s=stats.solve_s,
+        compile_s=stats.compile_s,
+        write_s=bg.busy_s,
+        inverse_s=inverse_s,
+        n_converged=n_conv,
+        n_second_pass=stats.n_second_pass,
+        limit_counts={flag_names[b]: c for b, c in limit_counts.items()},
+        n_devices=solver.n_dev,
+        dtype=dtype,
+    )
+
+
+def _write_inverse(
+    writer: TableWriter,
+    stage_attrs: list[dict[str, Any]],
+    axes: GridAxes,
+    omega_pin_max: float,
+    step: float,
+    progress: bool,
+) -> None:
+    """Invert every stage's omega_pin(lam) curves, rows of T_ice at a time, from the file being written."""
+    from tqdm.auto import tqdm
+
+    try:
+        targets = omega_pin_axis(omega_pin_max, step)
+    except ValueError as exc:
+        raise TableError(f"{writer.path}: cannot build the inverse table: {exc}") from None
+    writer.create_inverse(
+        targets,
+        {
+            "omega_pin_step": float(step),
+            "overlap_rule": "lowest stage kept, bit 64 set",
+            "unreachable": "NaN, stage 0, converged false, limits 0",
+        },
+    )
+    nT = axes.T_ice.size
+    rows = 8
+    for t0 in tqdm(range(0, nT, rows), desc="inverse", unit="row", unit_scale=rows, disable=not progress):
+        t1 = min(t0 + rows, nT)
+        per_stage = []
+        for attrs in stage_attrs:
+            blk = writer.read_stage_block(int(attrs["number"]), t0, t1, _INVERSE_INPUTS)
+            lam = axes.lam
+            if attrs["sweep"] == "descending":
+                blk = {k: v[..., ::-1] for k, v in blk.items()}
+                lam = lam[::-1]
+            per_stage.append(invert_stage(blk["omega_pin"], blk, lam, targets))
+        writer.write_inverse_block(t0, combine_stages(per_stage))
+
+
+@contextlib.contextmanager
+def _locked(lock_path: Path) -> Iterator[None]:
+    lock_path.parent.mkdir(parents=True, exist_ok=True)
+    with open(lock_path, "a+") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def build_or_load_cached(
+    params: Params,
+    cache_dir: str | Path,
+    *,
+    dtype: str = "float32",
+    lossless: bool = False,
+    nets_dir: str | Path | None = None,
+    progress: bool = False,
+    **build_kwargs: Any,
+) -> Path:
+    """Path of a table for ``params`` in ``cache_dir``, building it first if none matches.
+
+    Files are named by the parameter hash (``<sha256[:16]>-<dtype>[-lossless].h5``); a file lock
+    makes concurrent callers (test workers, parallel commands) build once and share it.
+    """
+    digest = table_digest(params, lossless=lossless, nets_dir=nets_dir)
+    cache = Path(cache_dir)
+    name = f"{digest[:16]}-{dtype}{'-lossless' if lossless else ''}.h5"
+    path = cache / name
+    with _locked(cache / f".{name}.lock"):
+        if path.is_file():
+            try:
+                with open_tables(path, params, nets_dir=nets_dir, digest=digest):
+                    return path
+            except TableError:
+                path.unlink(missing_ok=True)  # damaged or stale: rebuild
+        build_tables(
+            params, path, dtype=dtype, lossless=lossless, nets_dir=nets_dir, progress=progress, **build_kwargs
+        )
+    return path

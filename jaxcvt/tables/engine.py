@@ -1,0 +1,255 @@
+"""The vectorised grid solve: one per-point function mapped over blocks of the grid.
+
+The physics lives in :func:`jaxcvt.transmission.model.solve_point` (one operating point);
+this module only applies it from outside (architecture.md):
+
+* ``lax.map(point_fn, xs, batch_size=B)``: lax.map vmaps the per-point function itself over
+  batches of B points and scans over the batches, so a slow lane stalls only its own batch;
+* jit-compiled once per shape (the model is an argument, not a baked-in constant);
+* sharded over every local device with ``shard_map`` on the flat point axis (GPUs, or CPU
+  devices made with ``--cpu-devices N``);
+* two passes (model-notes section 8): every point first runs with a low iteration cap; the
+  few that have not converged are gathered into dense batches and solved again from scratch
+  with the full cap. A point that converged in the first pass stopped by the same rule it
+  would have stopped by under the full cap, so the result equals a single pass exactly;
+* blocks are ordered lam-major (all (T_ice, omega_ice) of one lam together), so the slow
+  lam values (geared neutral, the pinion's standstill) fill their own batches.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from typing import Any, NamedTuple, Protocol
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+from jax.sharding import Mesh, PartitionSpec
+from jaxtyping import Array, Float, Int
+
+__all__ = [
+    "BlockResult",
+    "GridSolver",
+    "PointFn",
+    "SolveStats",
+    "configure_cpu_devices",
+    "iter_stage_blocks",
+]
+
+
+class PointFn(Protocol):
+    """``point_fn(model, T_ice, omega_ice, lam, stage, *, max_iter=...)`` returning a NamedTuple of scalars."""
+
+    def __call__(
+        self, model: Any, T_ice: Array, omega_ice: Array, lam: Array, stage: Array, *, max_iter: int | None = None
+    ) -> Any: ...
+
+
+def configure_cpu_devices(n: int) -> None:
+    """Split the host CPU into ``n`` JAX devices; must run before JAX creates its backends."""
+    from jax._src import xla_bridge
+
+    if xla_bridge.backends_are_initialized():
+        have = len(jax.devices("cpu"))
+        if have != n:
+            from jaxcvt.errors import SolverError
+
+            raise SolverError(
+                f"--cpu-devices {n}: JAX already started with {have} CPU device(s); set it before anything uses JAX"
+            )
+        return
+    jax.config.update("jax_num_cpu_devices", int(n))
+
+
+@dataclass
+class SolveStats:
+    """What the solve did (per build): counts, time, the two passes."""
+
+    n_points: int = 0
+    n_second_pass: int = 0
+    n_padded: int = 0
+    compile_s: float = 0.0
+    solve_s: float = 0.0
+    first_pass_max_iter: int = 0
+    max_iter: int = 0
+    n_devices: int = 1
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "n_points": self.n_points,
+            "n_second_pass": self.n_second_pass,
+            "second_pass_share": self.n_second_pass / max(self.n_points, 1),
+            "compile_s": self.compile_s,
+            "solve_s": self.solve_s,
+            "first_pass_max_iter": self.first_pass_max_iter,
+            "max_iter": self.max_iter,
+            "n_devices": self.n_devices,
+        }
+
+
+class BlockResult(NamedTuple):
+    """One solved block of one stage, on the table's layout (rows of T_ice, all omega_ice, all lam)."""
+
+    stage: int  # 1-based stage number
+    t0: int
+    fields: dict[str, np.ndarray]  # each (n_rows, nW, nL)
+
+
+class GridSolver:
+    """Two-pass, jit-compiled, optionally sharded solve of flat point arrays."""
+
+    def __init__(
+        self,
+        model: Any,
+        point_fn: PointFn,
+        *,
+        batch_size: int,
+        max_iter: int,
+        first_pass_max_iter: int | None = 12,
+        second_pass_batches: int = 4,
+        devices: list[Any] | None = None,
+    ) -> None:
+        self.model = model
+        self.point_fn = point_fn
+        self.devices = devices if devices is not None else jax.local_devices()
+        self.n_dev = len(self.devices)
+        self.batch_size = int(batch_size)
+        self.max_iter = int(max_iter)
+        cap = self.max_iter if first_pass_max_iter is None else min(int(first_pass_max_iter), self.max_iter)
+        self.first_cap = cap
+        #: points per second-pass call (a multiple of the quantum)
+        self.second_chunk = max(1, int(second_pass_batches)) * self.batch_size * self.n_dev
+        self.stats = SolveStats(first_pass_max_iter=cap, max_iter=self.max_iter, n_devices=self.n_dev)
+        self._full = self._make(self.max_iter)
+        self._first = self._make(cap) if cap < self.max_iter else self._full
+        self._compiled: dict[tuple[int, int], Callable[..., Any]] = {}
+
+    def _make(self, max_iter: int) -> Callable[..., Any]:
+        point_fn = self.point_fn
+        batch = self.batch_size
+
+        def run(model: Any, T: Array, W: Array, L: Array, S: Array) -> Any:
+            def one(x: tuple[Array, Array, Array, Array]) -> Any:
+                return point_fn(model, x[0], x[1], x[2], x[3], max_iter=max_iter)
+
+            n = T.shape[0]
+            return lax.map(one, (T, W, L, S), batch_size=min(batch, n))
+
+        if self.n_dev > 1:
+            mesh = Mesh(np.asarray(self.devices), ("points",))
+            spec = PartitionSpec("points")
+            run = jax.shard_map(
+                run,
+                mesh=mesh,
+                in_specs=(PartitionSpec(), spec, spec, spec, spec),
+                out_specs=spec,
+                check_vma=False,
+            )
+        return jax.jit(run)
+
+    @property
+    def quantum(self) -> int:
+        """Point counts are padded to a multiple of this (one batch per device)."""
+        return self.batch_size * self.n_dev
+
+    def _call(self, which: str, T: np.ndarray, W: np.ndarray, L: np.ndarray, S: np.ndarray) -> Any:
+        fn = self._first if which == "first" else self._full
+        key = (id(fn), T.shape[0])
+        compiled = self._compiled.get(key)
+        if compiled is None:
+            t0 = time.perf_counter()
+            compiled = fn.lower(self.model, T, W, L, S).compile()
+            self.stats.compile_s += time.perf_counter() - t0
+            self._compiled[key] = compiled
+        return compiled(self.model, T, W, L, S)
+
+    def solve(
+        self,
+        T: Float[np.ndarray, " n"],
+        W: Float[np.ndarray, " n"],
+        L: Float[np.ndarray, " n"],
+        S: Int[np.ndarray, " n"],
+    ) -> dict[str, np.ndarray]:
+        """Solve ``n`` points (n a multiple of :attr:`quantum`); every PointState field as a NumPy array."""
+        t_start = time.perf_counter()
+        n = T.shape[0]
+        first = jax.device_get(self._call("first", T, W, L, S))
+        out = {name: np.array(v) for name, v in first._asdict().items()}
+        if self._first is not self._full:
+            todo = np.flatnonzero(~out["converged"])
+            # Fixed-size chunks of the gathered points: one shape, one compile, dense batches.
+            chunk = min(self.second_chunk, -(-n // self.quantum) * self.quantum)
+            for c0 in range(0, todo.size, chunk):
+                part = todo[c0 : c0 + chunk]
+                idx = np.concatenate([part, np.full(chunk - part.size, part[0], dtype=part.dtype)])
+                second = jax.device_get(self._call("full", T[idx], W[idx], L[idx], S[idx]))
+                for name, v in second._asdict().items():
+                    out[name][part] = np.asarray(v)[: part.size]
+                self.stats.n_padded += int(chunk - part.size)
+            self.stats.n_second_pass += int(todo.size)
+        self.stats.n_points += n
+        self.stats.solve_s += time.perf_counter() - t_start
+        return out
+
+
+def iter_stage_blocks(
+    solver: GridSolver,
+    T_ice: np.ndarray,
+    omega_ice: np.ndarray,
+    lam: np.ndarray,
+    stage_indices: list[int],
+    *,
+    dtype: Any,
+    block_points: int = 1 << 19,
+    on_block: Callable[[int], None] | None = None,
+) -> Iterator[BlockResult]:
+    """Solve the whole grid, stage by stage, in blocks of T_ice rows; yield each block on the table layout.
+
+    ``stage_indices`` are the solver's 0-based stage indices; the yielded ``stage`` is 1-based.
+    Every block has the same padded size (the last block repeats its last T_ice row), so the
+    solve compiles once.
+    """
+    nT, nW, nL = T_ice.size, omega_ice.size, lam.size
+    plane = nW * nL
+    q = solver.quantum
+    rows = max(1, min(nT, block_points // plane))
+    # Pad each block to a multiple of the quantum so every batch is full.
+    n_block = -(-(rows * plane) // q) * q
+    np_dtype = np.dtype(dtype)
+    Tc = np.asarray(T_ice, dtype=np_dtype)
+    Wc = np.asarray(omega_ice, dtype=np_dtype)
+    Lc = np.asarray(lam, dtype=np_dtype)
+    for s_index in stage_indices:
+        for t0 in range(0, nT, rows):
+            t1 = min(t0 + rows, nT)
+            t_rows = np.concatenate([Tc[t0:t1], np.full(rows - (t1 - t0), Tc[t1 - 1], dtype=np_dtype)])
+            # lam-major: index order (lam, T, W), W fastest.
+            Lg, Tg, Wg = np.meshgrid(Lc, t_rows, Wc, indexing="ij")
+            flat = [a.ravel() for a in (Tg, Wg, Lg)]
+            pad = n_block - flat[0].size
+            if pad:
+                flat = [np.concatenate([a, np.full(pad, a[-1], dtype=np_dtype)]) for a in flat]
+            S = np.full(n_block, s_index, dtype=np.int32)
+            res = solver.solve(flat[0], flat[1], flat[2], S)
+            fields = {}
+            for name, v in res.items():
+                v = v[: rows * plane].reshape(nL, rows, nW).transpose(1, 2, 0)
+                fields[name] = np.ascontiguousarray(v[: t1 - t0])
+            if on_block is not None:
+                on_block((t1 - t0) * plane)
+            yield BlockResult(stage=s_index + 1, t0=t0, fields=fields)
+
+
+def to_device_dtype(dtype: str) -> Any:
+    """The JAX dtype for a table dtype name; float64 switches JAX's 64-bit mode on."""
+    if dtype == "float64":
+        jax.config.update("jax_enable_x64", True)
+        return jnp.float64
+    if dtype == "float32":
+        return jnp.float32
+    from jaxcvt.errors import SolverError
+
+    raise SolverError(f"dtype {dtype!r}: use float32 or float64")

@@ -1,0 +1,126 @@
+"""The inverse (estimation) table: pinion torque and efficiency over (T_ice, omega_ice, omega_pin).
+
+The forward tables give ``omega_pin(T_ice, omega_ice, lam)`` per stage; estimation knows the
+pinion speed (from the wheel speed) and needs lam, the stage and the pinion torque. Inside one
+stage ``omega_pin`` is strictly monotone along the stage's sweep wherever no limit acted
+(model-notes section 7, check 3), so each (T_ice, omega_ice, stage) curve is inverted by linear
+interpolation onto a uniform pinion-speed axis. Rules (``docs/tables.md``):
+
+* a node is covered by a stage when it lies inside the range the stage's curve spans
+  (inclusive); the bracketing forward points give lam, T_pin, eta_total and p by linear
+  interpolation in omega_pin, ``converged`` is the AND and ``limits`` the OR of their flags
+  (only the exact node's flags where the node falls on a grid point);
+* where a curve is not monotone (possible only where a limit acted, and counted by the
+  checker) its running maximum is inverted: the first lam along the sweep that reaches a speed
+  is kept;
+* where two or more stages cover a node (near a shift, with losses), the lowest stage is kept
+  and bit 64 (STAGE_OVERLAP) is set;
+* nodes no stage reaches are NaN, stage 0, converged false, limits 0.
+
+Everything is vectorised with NumPy over a block of rows: the curves of all rows are made one
+ascending sequence by offsetting each row, so one ``searchsorted`` brackets every node.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+from jaxtyping import Float
+
+__all__ = ["STAGE_OVERLAP", "combine_stages", "invert_stage"]
+
+#: Flag bit of a node two stages reach (model-notes section 9); equal to jaxcvt.transmission.flags.STAGE_OVERLAP.
+STAGE_OVERLAP = 64
+_FLOAT_FIELDS = ("T_pin", "eta_total", "p")
+
+
+def invert_stage(
+    omega_pin: Float[np.ndarray, "... nS"],
+    fields: Mapping[str, np.ndarray],
+    lam_sweep: Float[np.ndarray, " nS"],
+    targets: Float[np.ndarray, " nP"],
+) -> dict[str, np.ndarray]:
+    """Invert one stage's curves, given in sweep order along the last axis.
+
+    ``fields`` holds ``T_pin``, ``eta_total``, ``p``, ``converged``, ``limits`` shaped like
+    ``omega_pin``. Returns ``lam``, the float fields, ``converged``, ``limits`` and ``covered``,
+    each shaped ``(..., nP)``; uncovered nodes are NaN / false / 0.
+    """
+    lead = omega_pin.shape[:-1]
+    nS = omega_pin.shape[-1]
+    nP = targets.size
+    w = np.asarray(omega_pin, dtype=np.float64).reshape(-1, nS)
+    n_rows = w.shape[0]
+    # A NaN point never brackets a node: -inf keeps the running maximum unchanged.
+    env = np.maximum.accumulate(np.where(np.isfinite(w), w, -np.inf), axis=1)
+    lo = env[:, 0]
+    hi = env[:, -1]
+    finite_env = np.where(np.isfinite(env), env, np.nan)
+    any_finite = bool(np.isfinite(finite_env).any())
+    base = float(np.nanmin(finite_env)) if any_finite else 0.0
+    span = float(np.nanmax(finite_env)) - base if any_finite else 0.0
+    # Row r occupies (r - 1/2, r + 1/2) * offset: no query of one row can land in another.
+    offset = 2.0 * (span + float(np.abs(targets).max(initial=0.0)) + abs(base)) + 2.0
+    row_off = np.arange(n_rows, dtype=np.float64)[:, None] * offset
+    # -inf (leading NaN points) sorts first in its row: map it below the row's range.
+    shifted = np.where(np.isfinite(env), env - base, -0.5 * offset) + row_off
+    flat = shifted.ravel()
+    q = (targets[None, :] - base) + row_off  # (rows, nP)
+    j_glob = np.searchsorted(flat, q.ravel(), side="right").reshape(n_rows, nP) - 1
+    j = j_glob - np.arange(n_rows)[:, None] * nS
+    covered = (targets[None, :] >= lo[:, None]) & (targets[None, :] <= hi[:, None]) & np.isfinite(hi)[:, None]
+    # The node equal to the curve's last value brackets the last segment with frac = 1.
+    j = np.clip(j, 0, nS - 2)
+    rows = np.arange(n_rows)[:, None]
+    e0 = env[rows, j]
+    e1 = env[rows, j + 1]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        frac = np.where(e1 > e0, (targets[None, :] - e0) / (e1 - e0), 0.0)
+    frac = np.clip(frac, 0.0, 1.0)
+    out: dict[str, np.ndarray] = {}
+    lam0 = lam_sweep[j]
+    lam1 = lam_sweep[j + 1]
+    out["lam"] = np.where(covered, lam0 + frac * (lam1 - lam0), np.nan)
+    for name in _FLOAT_FIELDS:
+        v = np.asarray(fields[name], dtype=np.float64).reshape(-1, nS)
+        v0 = v[rows, j]
+        v1 = v[rows, j + 1]
+        out[name] = np.where(covered, v0 + frac * (v1 - v0), np.nan)
+    conv = np.asarray(fields["converged"], dtype=bool).reshape(-1, nS)
+    lim = np.asarray(fields["limits"], dtype=np.int32).reshape(-1, nS)
+    at0 = frac == 0.0
+    at1 = frac == 1.0
+    c0, c1 = conv[rows, j], conv[rows, j + 1]
+    l0, l1 = lim[rows, j], lim[rows, j + 1]
+    c = np.where(at0, c0, np.where(at1, c1, c0 & c1))
+    lm = np.where(at0, l0, np.where(at1, l1, l0 | l1))
+    out["converged"] = covered & c
+    out["limits"] = np.where(covered, lm, 0).astype(np.int32)
+    out["covered"] = covered
+    return {k: v.reshape(*lead, nP) for k, v in out.items()}
+
+
+def combine_stages(per_stage: Sequence[Mapping[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """Merge the stages' inversions: the lowest covering stage wins, bit 64 where another also covers.
+
+    Returns the INVERSE_FIELDS arrays (``stage`` 1-based, 0 where no stage covers).
+    """
+    first = per_stage[0]
+    shape = first["covered"].shape
+    stage = np.zeros(shape, dtype=np.uint8)
+    n_cover = np.zeros(shape, dtype=np.int32)
+    out = {name: np.full(shape, np.nan) for name in ("T_pin", "lam", "eta_total", "p")}
+    converged = np.zeros(shape, dtype=bool)
+    limits = np.zeros(shape, dtype=np.int32)
+    for k, res in enumerate(per_stage, start=1):
+        cov = res["covered"]
+        take = cov & (stage == 0)
+        stage[take] = k
+        for name in out:
+            out[name][take] = res[name][take]
+        converged[take] = res["converged"][take]
+        limits[take] = res["limits"][take]
+        n_cover += cov
+    limits = np.where(n_cover > 1, limits | STAGE_OVERLAP, limits).astype(np.int32)
+    return {**out, "stage": stage, "converged": converged, "limits": limits}
