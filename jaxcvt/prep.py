@@ -746,6 +746,8 @@ class CausalPreprocessor:
             return
         t = np.atleast_1d(np.asarray(time, dtype=np.float64)).ravel()
         v = np.atleast_1d(np.asarray(value, dtype=np.float64)).ravel()
+        if v.size == 1 and t.size != 1:
+            v = np.full(t.shape, v[0])  # one value for every time
         if t.shape != v.shape:
             raise CanDecodeError(
                 f"push(spn={spn}, source_address={source_address}): {t.size} times but {v.size} values"
