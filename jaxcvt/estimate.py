@@ -22,14 +22,22 @@ vmap them over arrays.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pandas as pd
 from jaxtyping import Array, Bool, Float, Int
 
+from jaxcvt import units
+from jaxcvt.config import Params
+
+if TYPE_CHECKING:
+    from jaxcvt.tables.store import Tables
+
 __all__ = [
+    "DRAWBAR_UNITS",
     "ESTIMATE_FLAG_NAMES",
     "FLAG_LOW_SPEED",
     "FLAG_MISSING_INPUT",
@@ -37,13 +45,17 @@ __all__ = [
     "FLAG_PTO",
     "FLAG_SLIP_EXTRAPOLATED",
     "FLAG_UNREACHABLE",
+    "INVALID_FLAGS",
     "MASKING_TABLE_BITS",
     "DrawbarConstants",
     "InverseTable",
     "brixius_traction_efficiency",
+    "constants_from_params",
     "drawbar",
     "drawbar_point",
+    "estimate_samples",
     "fuel_density",
+    "inverse_from_tables",
     "lookup",
     "lookup_point",
     "sfc_g_per_kWh",
@@ -278,3 +290,115 @@ def drawbar(
     return jax.vmap(drawbar_point, in_axes=(None, 0, 0, 0, 0, 0, 0, 0))(
         c, T_pin, omega_pin, V_th, V_grd, four_wd, fuel_rate, theta_f
     )
+
+
+# --------------------------------------------------------------------------- from parameters and tables
+
+#: Output columns of :func:`estimate_samples` and their units (written into Parquet metadata).
+DRAWBAR_UNITS: dict[str, str] = {
+    "time": "s",
+    "F_d": "N",
+    "F_d_kN": "kN",
+    "V_grd": "m/s",
+    "V_grd_kmh": "km/h",
+    "V_th": "m/s",
+    "slip": "-",
+    "T_pin": "N m",
+    "omega_pin": "rad/s",
+    "T_ice": "N m",
+    "omega_ice": "rad/s",
+    "P_drawbar": "W",
+    "sfc": "g/kWh",
+    "four_wd": "bool",
+    "pto": "bool",
+    "valid": "bool",
+    "flags": "bit mask, jaxcvt.estimate.ESTIMATE_FLAG_NAMES",
+    "prep_flags": "bit mask, jaxcvt.prep.Flag",
+    "segment": "-",
+}
+
+#: Estimate bits that make a sample invalid (informational bits 16, 64 and slip extrapolation do not).
+INVALID_FLAGS = (
+    MASKING_TABLE_BITS | FLAG_OUT_OF_TABLE | FLAG_UNREACHABLE | FLAG_LOW_SPEED | FLAG_PTO | FLAG_MISSING_INPUT
+)
+
+
+def constants_from_params(params: Params, *, brixius: bool = False, dtype: jnp.dtype = jnp.float32) -> DrawbarConstants:
+    """The Eq. (5)-(7), (15)-(16) constants of a parameter set (``brixius``: Brixius instead of the Eq. 6 fit)."""
+    tr, fu, es, dl = params.traction, params.fuel, params.estimate, params.driveline
+    return DrawbarConstants.make(
+        eta_m=dl.eta_m, n_2wd=dl.n_gears_2wd, n_4wd=dl.n_gears_4wd, traction=(tr.E, tr.F, tr.G, tr.H),
+        density=(fu.d0, fu.d1, fu.d2, fu.d3), V_grd_min=es.V_grd_min,
+        slip_range=(es.slip_fit_min, es.slip_fit_max), use_brixius=brixius, Bn=tr.Bn, dtype=dtype,
+    )
+
+
+def inverse_from_tables(tables: Tables, dtype: jnp.dtype = jnp.float32) -> InverseTable:
+    """The estimation table of an opened table file (:func:`jaxcvt.tables.store.open_tables`)."""
+    inv = tables.read_inverse()
+    return InverseTable.from_axes(tables.T_ice, tables.omega_ice, inv["omega_pin"], inv["T_pin"], inv["limits"],
+                                  dtype=dtype)
+
+
+def estimate_samples(
+    prep: pd.DataFrame, table: InverseTable, consts: DrawbarConstants, *, dtype: jnp.dtype = jnp.float32
+) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """Drawbar force, slip and SFC for every preprocessed sample (columns of :data:`DRAWBAR_UNITS`).
+
+    Samples the preprocessing cannot vouch for (:data:`jaxcvt.prep.EXCLUDE` bits: PTO active, no
+    reference torque, engine stopped, a torque or pinion speed missing) are masked here too,
+    with :data:`FLAG_PTO` or :data:`FLAG_MISSING_INPUT`. Returns the frame and a summary of counts.
+    """
+    from jaxcvt import prep as _prep
+
+    n = len(prep)
+    col = lambda name: jnp.asarray(prep[name].to_numpy(dtype=np.float64), dtype=dtype)  # noqa: E731
+    prep_flags = prep["flags"].to_numpy().astype(np.int64)
+    pto = prep["pto"].to_numpy(dtype=bool)
+    excluded = (prep_flags & int(_prep.EXCLUDE)) != 0
+    T_ice = col("T_ice")
+    T_pin, f_lookup = lookup(table, T_ice, col("omega_ice"), col("omega_pin"))
+    four_wd = jnp.asarray(prep["four_wd"].to_numpy(dtype=bool))
+    F_d, slip, sfc, f_eq = drawbar(consts, T_pin, col("omega_pin"), col("V_th"), col("V_grd"), four_wd,
+                                   col("fuel_rate"), col("theta_f"))
+    flags = np.asarray(f_lookup | f_eq).astype(np.int64)
+    flags |= np.where(pto, FLAG_PTO, 0)
+    flags |= np.where(excluded & ~pto, FLAG_MISSING_INPUT, 0)
+    valid = (flags & INVALID_FLAGS) == 0
+    F_d = np.where(valid, np.asarray(F_d, dtype=np.float64), np.nan)
+    T_pin_out = np.where(valid, np.asarray(T_pin, dtype=np.float64), np.nan)
+    V_grd = prep["V_grd"].to_numpy(dtype=np.float64)
+    sfc_out = np.where(valid, np.asarray(sfc_g_per_kWh(sfc), dtype=np.float64), np.nan)
+    out = pd.DataFrame(
+        {
+            "time": prep["time"].to_numpy(dtype=np.float64),
+            "F_d": F_d,
+            "F_d_kN": F_d / 1e3,
+            "V_grd": V_grd,
+            "V_grd_kmh": units.m_s_to_kmh(V_grd),
+            "V_th": prep["V_th"].to_numpy(dtype=np.float64),
+            "slip": np.asarray(slip, dtype=np.float64),
+            "T_pin": T_pin_out,
+            "omega_pin": prep["omega_pin"].to_numpy(dtype=np.float64),
+            "T_ice": prep["T_ice"].to_numpy(dtype=np.float64),
+            "omega_ice": prep["omega_ice"].to_numpy(dtype=np.float64),
+            "P_drawbar": F_d * V_grd,
+            "sfc": sfc_out,
+            "four_wd": prep["four_wd"].to_numpy(dtype=bool),
+            "pto": pto,
+            "valid": valid,
+            "flags": flags,
+            "prep_flags": prep_flags,
+            "segment": prep["segment"].to_numpy(),
+        }
+    )
+    moving = V_grd >= float(consts.V_grd_min)
+    counts = {name: int(((flags & bit) != 0).sum()) for bit, name in ESTIMATE_FLAG_NAMES.items()}
+    summary = {
+        "samples": n,
+        "valid": int(valid.sum()),
+        "moving": int(moving.sum()),
+        "valid_share_of_moving": float(valid[moving].mean()) if moving.any() else float("nan"),
+        "flag_counts": {k: v for k, v in counts.items() if v},
+    }
+    return out, summary

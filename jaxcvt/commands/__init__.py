@@ -12,4 +12,7 @@ COMMAND_MODULES = (
     "jaxcvt.commands.nets",
     "jaxcvt.commands.tables",
     "jaxcvt.commands.decode",
+    "jaxcvt.commands.simulate",
+    "jaxcvt.commands.drawbar",
+    "jaxcvt.commands.validate",
 )

@@ -1,0 +1,75 @@
+"""``jaxcvt drawbar LOG``: drawbar force, slip and SFC from a CAN log (seed Eqs. 5-7, 15-16)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from jaxcvt.config import load_params
+
+__all__ = ["add_estimation_arguments", "handler", "register", "run_estimate"]
+
+
+def add_estimation_arguments(p: argparse.ArgumentParser) -> None:
+    """Arguments shared by every command that estimates from a log."""
+    p.add_argument("log", type=Path, help="CAN log (BLF, ASC, MF4, TRC, candump, CSV; .gz too)")
+    p.add_argument("--params", type=Path, default=None, help="parameter file (default: tables/default.toml)")
+    p.add_argument("--tables", type=Path, default=None,
+                   help="table file (default: the cached table for the parameters, built when missing)")
+    p.add_argument("--cache", type=Path, default=None, help="table cache folder (default: $JAXCVT_CACHE)")
+    p.add_argument("--allow-mismatch", action="store_true",
+                   help="use a table built for other parameters (its provenance is still printed)")
+    p.add_argument("--dbc", type=Path, default=None, help="a user DBC instead of the shipped J1939 one")
+    p.add_argument("--causal", action="store_true", help="the streaming preprocessing (what the live path does)")
+    p.add_argument("--skip-bad", action="store_true", help="count and skip damaged parts of the log")
+    p.add_argument("--brixius", action="store_true", help="Brixius traction efficiency instead of the Eq. (6) fit")
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser("drawbar", help="estimate drawbar force, slip and SFC from a CAN log")
+    add_estimation_arguments(p)
+    p.add_argument("--out", type=Path, required=True, help="Parquet file to write (atomically)")
+    p.set_defaults(func=handler)
+
+
+def run_estimate(args: argparse.Namespace) -> Any:
+    """Parameters, table and the whole pipeline for one log."""
+    from jaxcvt.pipeline import drawbar_from_log, estimation_table, resolve_tables
+
+    params = load_params(args.params)
+    table_path = resolve_tables(params, args.tables, args.cache)
+    table = estimation_table(table_path, params, allow_mismatch=args.allow_mismatch)
+    result = drawbar_from_log(args.log, params, table, dbc=args.dbc, causal=args.causal, skip_bad=args.skip_bad,
+                              brixius=args.brixius)
+    result.meta["tables"] = str(table_path)
+    result.meta["params"] = params.source
+    return result
+
+
+def print_summary(result: Any) -> None:
+    est = result.estimate
+    df = result.samples
+    valid = df["valid"].to_numpy()
+    print(f"{result.meta['log']}: {est['samples']} samples at 100 Hz, {est['valid']} valid "
+          f"({100.0 * est['valid_share_of_moving']:.1f} % of the {est['moving']} moving samples)")
+    if valid.any():
+        f = df.loc[valid, "F_d_kN"]
+        print(f"  drawbar force: mean {f.mean():.2f} kN, median {f.median():.2f} kN, max {f.max():.2f} kN")
+        sfc = df.loc[valid, "sfc"]
+        sfc = sfc[sfc.between(0, 5000)]
+        if len(sfc):
+            print(f"  SFC (vehicle, drawbar): median {sfc.median():.0f} g/kWh")
+    for name, count in est["flag_counts"].items():
+        print(f"  {count:>9d} samples: {name}")
+
+
+def handler(args: argparse.Namespace) -> int:
+    from jaxcvt.estimate import DRAWBAR_UNITS
+    from jaxcvt.io import write_parquet_atomic
+
+    result = run_estimate(args)
+    write_parquet_atomic(result.samples, args.out, DRAWBAR_UNITS, meta=result.summary())
+    print_summary(result)
+    print(f"wrote {args.out}")
+    return 0

@@ -1,0 +1,51 @@
+"""``jaxcvt validate LOG``: the seed's validation against wheel force transducers (section 2.2.1)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from jaxcvt.commands.drawbar import add_estimation_arguments, print_summary, run_estimate
+
+__all__ = ["handler", "register"]
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser("validate", help="estimate from a log and compare with measured drawbar force")
+    add_estimation_arguments(p)
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--measured", type=Path, help="WFT CSV: time, F_x_FL, F_x_FR, F_x_RL, F_x_RR (N)")
+    src.add_argument("--from-log", action="store_true",
+                     help="take the WFT channels from the log's proprietary PGN (jaxcvt/can/wft.dbc)")
+    p.add_argument("--out", type=Path, required=True, help="folder for report.md, report.json, figures, Parquet")
+    p.add_argument("--bootstrap", type=int, default=1000, help="bootstrap resamples (seed: 1000)")
+    p.add_argument("--seed", type=int, default=0, help="bootstrap random seed")
+    p.set_defaults(func=handler)
+
+
+def handler(args: argparse.Namespace) -> int:
+    from jaxcvt.analysis.report import read_wft_csv, validate, write_report
+    from jaxcvt.estimate import DRAWBAR_UNITS
+    from jaxcvt.io import write_parquet_atomic
+
+    result = run_estimate(args)
+    if args.measured is not None:
+        wft = read_wft_csv(args.measured)
+    else:
+        from jaxcvt.sim.wft import wft_from_log
+
+        wft = wft_from_log(args.log, skip_bad=args.skip_bad)
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    write_parquet_atomic(result.samples, out / "drawbar.parquet", DRAWBAR_UNITS, meta=result.summary())
+    v = validate(result.samples, wft, n_boot=args.bootstrap, seed=args.seed)
+    v.meta.update({"log": str(args.log), "measured": str(args.measured) if args.measured else "from-log"})
+    write_report(v, out, title=Path(args.log).name)
+    print_summary(result)
+    j = v.as_json()
+    print(f"  Med {j['med_N'] / 1e3:.3f} kN [{j['med_ci_N'][0] / 1e3:.3f}, {j['med_ci_N'][1] / 1e3:.3f}], "
+          f"IQR {j['iqr_N'] / 1e3:.3f} kN, NRMSE {j['nrmse']:.4f}, AC {j['ac']:.3f}, "
+          f"cycles/min {j['cycles_per_min_model']:.1f} (model) {j['cycles_per_min_measured']:.1f} (measured)")
+    print(f"wrote {out / 'report.md'}")
+    return 0
