@@ -246,9 +246,6 @@ class Prep:
     omega_pin_source: Literal["auto", "etc1", "wheel"] = param(
         doc="pinion speed: ETC1 SPN 191, derived from V_th, or auto (ETC1 where the log has it)"
     )
-    source_engine: int = param(lo=-1, hi=255, doc="source address of engine signals (-1: the busiest source)")
-    source_transmission: int = param(lo=-1, hi=255, doc="source address of ETC1 (-1: the busiest source)")
-    source_vehicle: int = param(lo=-1, hi=255, doc="source address of speeds, CM3, PTO (-1: the busiest source)")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -2,9 +2,9 @@
 
 The steps, in this order (docs/prep.md has the details):
 
-1. **Sources.** Each quantity comes from one (SPN, source address), chosen by ``[prep]``:
-   engine signals from ``source_engine``, ETC1 from ``source_transmission``, speeds, CM3 and
-   PTODE from ``source_vehicle`` (``-1``: the source that sent most samples). ``V_th`` from CCVS1
+1. **Sources.** Each quantity comes from one (SPN, source address), chosen by ``[can]``:
+   engine signals from ``engine_source``, ETC1 from ``transmission_source``, speeds, CM3 and
+   PTODE from ``vehicle_source`` (``-1``: the source with most valid samples). ``V_th`` from CCVS1
    (SPN 84) or WBSD (1862); ``V_grd`` from GBSD (1859), VDS (517) or a GNSS sidecar
    (:func:`read_gnss_csv`, :func:`read_nmea`); ``omega_pin`` from ETC1 (191) or, where the log has
    no ETC1, derived from ``V_th`` through the rear axle ratio and rolling radius (flagged).
@@ -625,8 +625,10 @@ def _assemble(
 # --------------------------------------------------------------------------- source selection
 
 
-def _role_sa(prep: Any, role: str) -> int:
-    return {"engine": prep.source_engine, "transmission": prep.source_transmission, "vehicle": prep.source_vehicle}[
+def _role_sa(params: Params, role: str) -> int:
+    """The configured source address of a signal group (``[can]``; -1: the busiest source)."""
+    can = params.can
+    return {"engine": can.engine_source, "transmission": can.transmission_source, "vehicle": can.vehicle_source}[
         role
     ]
 
@@ -684,8 +686,8 @@ class CausalPreprocessor:
 
     ``sources`` maps channel names (``omega_ice``, ``T_pct``, ``T_f_pct``, ``fuel_rate``,
     ``omega_pin``, ``V_th``, ``T_ref``, ``theta_f_hr``, ``theta_f_lo``, ``transfer_case``,
-    ``pto_state``, ``V_grd``) to a fixed (spn, source address); the others follow ``[prep]``,
-    where a source address of -1 locks onto the first source seen. ``pin_mode`` "auto" uses ETC1
+    ``pto_state``, ``V_grd``) to a fixed (spn, source address); the others follow
+    ``[can]``, where a source address of -1 locks onto the first source seen. ``pin_mode`` "auto" uses ETC1
     for rows at or after its first sample and the wheel-derived speed before.
     """
 
@@ -714,7 +716,7 @@ class CausalPreprocessor:
             elif ch.role == "gnss":
                 key = GNSS_SOURCE
             else:
-                sa = _role_sa(prep, ch.role)
+                sa = _role_sa(params, ch.role)
                 key = (ch.spn, sa) if sa >= 0 else None
             hold = {"continuous": prep.gap_max, "discrete": prep.gap_max, "held": prep.slow_hold_max}[ch.kind]
             if ch.name == "T_ref":
@@ -906,13 +908,13 @@ def _resolve(
             )
             rep.sources["V_grd"] = f"GNSS sidecar {gnss.source}{note}"
             continue
-        key = _pick(decoded, ch.spn, _role_sa(prep, ch.role))
+        key = _pick(decoded, ch.spn, _role_sa(params, ch.role))
         if key is None:
             seen = sorted(k[1] for k in decoded.series if k[0] == ch.spn)
             if ch.name == "omega_ice":
                 raise CanDecodeError(
-                    f"the log has no engine speed (SPN 190) from source address {prep.source_engine}"
-                    + (f"; sources sending it: {seen}: set prep.source_engine" if seen else "; it has no EEC1 at all")
+                    f"the log has no engine speed (SPN 190) from source address {params.can.engine_source}"
+                    + (f"; sources sending it: {seen}: set can.engine_source" if seen else "; it has no EEC1 at all")
                 )
             if ch.name == "omega_pin":
                 continue  # handled with the pinion-speed mode below

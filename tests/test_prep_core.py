@@ -66,6 +66,10 @@ def with_prep(params, **kw):
     return dataclasses.replace(params, prep=dataclasses.replace(params.prep, **kw))
 
 
+def with_can(params, **kw):
+    return dataclasses.replace(params, can=dataclasses.replace(params.can, **kw))
+
+
 T0 = 1_600_000_000.0  # an epoch clock, as CANedge logs have: the grid must stay exact there
 
 
@@ -387,9 +391,9 @@ def test_missing_signals_are_nan_and_flagged(params):
 
 def test_no_engine_speed_is_a_clear_error(params):
     log = Log().add(190, np.arange(0, 1, 0.01), 100.0, sa=17)
-    with pytest.raises(CanDecodeError, match=r"SPN 190.*source address 0.*\[17\].*prep.source_engine"):
+    with pytest.raises(CanDecodeError, match=r"SPN 190.*source address 0.*\[17\].*can.engine_source"):
         preprocess(log, params)
-    df, rep = preprocess(log, with_prep(params, source_engine=17))
+    df, rep = preprocess(log, with_can(params, engine_source=17))
     assert len(df) == 100 and "SA 17" in rep.sources["omega_ice"]
 
 
@@ -419,9 +423,9 @@ def test_speed_sources_are_configurable(params):
     log.add(84, np.arange(0, 10, 0.05), 9.0, sa=0x2A)  # a second, busier CCVS1 sender
     log.add(84, t[::2], 7.0, sa=0x17)
     mid = lambda df: df[(df["time"] > 0.5) & (df["time"] < 9.5)]  # noqa: E731
-    d, rep = preprocess(log, params)  # source_vehicle = -1: the busiest source
+    d, rep = preprocess(log, params)  # can.vehicle_source = -1: the busiest source
     assert mid(d)["V_th"].to_numpy() == pytest.approx(9.0) and "SA 42" in rep.sources["V_th"]
-    d, _ = preprocess(log, with_prep(params, source_vehicle=0x17))
+    d, _ = preprocess(log, with_can(params, vehicle_source=0x17))
     assert mid(d)["V_th"].to_numpy() == pytest.approx(7.0)
     d, _ = preprocess(log, with_prep(params, v_th_source="wbsd", v_grd_source="vds"))
     assert mid(d)["V_th"].to_numpy() == pytest.approx(2.5) and mid(d)["V_grd"].to_numpy() == pytest.approx(2.4)
