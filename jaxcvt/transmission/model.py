@@ -49,6 +49,9 @@ __all__ = [
 FLOORS = {"T_pin": 1.0, "omega_pin": 1e-2, "p": 1e4, "T_ice_effective": 1.0, "eta": 1e-6}
 #: An efficiency that moved by at most this many ulps counts as settled (model-notes section 8).
 ULP_RULE = 4
+#: Relaxation of the efficiency update: 1 (the seed's plain fixed point) until the update of the four
+#: efficiencies reverses direction (an oscillating iteration), then halved at each reversal down to this.
+RELAX_MIN = 0.25
 _BIG = 1e30  # domain of the constant unit nets used when lossless
 
 
@@ -372,6 +375,8 @@ class _Carry(NamedTuple):
     i: Int[Array, ""]
     done: Bool[Array, ""]
     eta: tuple[Scalar, Scalar, Scalar, Scalar]
+    step: tuple[Scalar, Scalar, Scalar, Scalar]  # last update direction (net value minus previous eta)
+    relax: Scalar
     clamped: Bool[Array, ""]
     sol: _Sol
 
@@ -408,7 +413,13 @@ def solve_point(
         return (~c.done) & (c.i < cap)
 
     def body(c: _Carry) -> _Carry:
-        eta, clamped = _eval_nets(model.nets, c.sol.p, lam, c.sol.omega_u1, c.sol.omega_u2)
+        eta_net, clamped = _eval_nets(model.nets, c.sol.p, lam, c.sol.omega_u1, c.sol.omega_u2)
+        step = tuple(e_n - e_o for e_n, e_o in zip(eta_net, c.eta, strict=True))
+        reversed_ = sum(d * d_old for d, d_old in zip(step, c.step, strict=True)) < 0.0
+        relax = jnp.where(reversed_, jnp.maximum(0.5 * c.relax, RELAX_MIN), c.relax)
+        eta = tuple(
+            jnp.where(relax == 1.0, e_n, e_o + relax * d) for e_n, e_o, d in zip(eta_net, c.eta, step, strict=True)
+        )
         sol = _solve_fixed(model, stage, T_ice, omega_ice, lam, eta, modes, model.eta_OG, model.eta_gw)
         change = (
             _rel(sol.T_pin, c.sol.T_pin, FLOORS["T_pin"])
@@ -421,9 +432,10 @@ def solve_point(
             change = change + _rel(new, old, FLOORS["eta"])
             settled = settled & (jnp.abs(new - old) <= ULP_RULE * jnp.spacing(new))
         done = (change < model.toll) | settled
-        return _Carry(c.i + 1, done, eta, clamped, sol)
+        return _Carry(c.i + 1, done, eta, step, relax, clamped, sol)
 
-    init = _Carry(jnp.zeros_like(cap), zero_b, eta_one, zero_b, sol0)
+    zero = jnp.zeros_like(T_ice)
+    init = _Carry(jnp.zeros_like(T_ice, dtype=jnp.int32), zero_b, eta_one, (zero,) * 4, one, zero_b, sol0)
     out = lax_while(cond, body, init)
     s = out.sol
     P_ice = s.T_ice_effective * omega_ice

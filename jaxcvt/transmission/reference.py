@@ -21,7 +21,7 @@ from jaxcvt.errors import SolverError
 from jaxcvt.hydro.snn import HydroNets
 from jaxcvt.transmission import flags
 from jaxcvt.transmission.layout import ResolvedStage, lossless_member_speed, resolve_stages
-from jaxcvt.transmission.model import FLOORS, ULP_RULE, driveline_efficiency
+from jaxcvt.transmission.model import FLOORS, RELAX_MIN, ULP_RULE, driveline_efficiency
 
 __all__ = ["NumpyNet", "numpy_nets", "solve_point_reference"]
 
@@ -254,6 +254,8 @@ def solve_point_reference(
     # 2. start from unit hydrostatic efficiencies with those modes
     sol = _solve_fixed(c, st, T_ice, omega_ice, lam, ones, modes, c.eta_OG, c.eta_gw)
     eta = ones
+    step = (0.0, 0.0, 0.0, 0.0)
+    relax = 1.0
     clamped = False
     done = False
     i = 0
@@ -267,6 +269,13 @@ def solve_point_reference(
             (ev1, k1), (em1, k2) = net_fns[0](x1), net_fns[1](x1)
             (ev2, k3), (em2, k4) = net_fns[2](x2), net_fns[3](x2)
             new_eta, clamped = (ev1, em1, ev2, em2), k1 or k2 or k3 or k4
+        # relaxation once the update oscillates (see model.RELAX_MIN)
+        new_step = tuple(e_n - e_o for e_n, e_o in zip(new_eta, eta, strict=True))
+        if sum(d * d_old for d, d_old in zip(new_step, step, strict=True)) < 0.0:
+            relax = max(0.5 * relax, RELAX_MIN)
+        if relax != 1.0:
+            new_eta = tuple(e_o + relax * d for e_o, d in zip(eta, new_step, strict=True))
+        step = new_step
         new = _solve_fixed(c, st, T_ice, omega_ice, lam, new_eta, modes, c.eta_OG, c.eta_gw)
         change = 0.0
         for key in ("T_pin", "omega_pin", "p", "T_ice_effective"):
