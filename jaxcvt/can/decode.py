@@ -211,6 +211,8 @@ def _decode_signal(
     if lo is not None and hi is not None and lo < hi:
         slack = _RANGE_SLACK * max(abs(lo), abs(hi), abs(sig.scale))
         out_of_range = ~bad & ((phys < lo - slack) | (phys > hi + slack))
+        if sig.spn in _KEEP_PARAMETER_SPECIFIC and sig.length == 8:
+            out_of_range &= raw != 0xFB  # the indication lies outside the physical range by design
     short = length < sig.bytes_needed
     # A short frame's padding is not data: it wins over every other cause.
     na, err, res, out_of_range = na & ~short, err & ~short, res & ~short, out_of_range & ~short
