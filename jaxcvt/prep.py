@@ -34,7 +34,6 @@ import csv
 import dataclasses
 import datetime as _dt
 import enum
-import io
 import itertools
 import math
 from collections.abc import Mapping, Sequence
@@ -628,9 +627,7 @@ def _assemble(
 def _role_sa(params: Params, role: str) -> int:
     """The configured source address of a signal group (``[can]``; -1: the busiest source)."""
     can = params.can
-    return {"engine": can.engine_source, "transmission": can.transmission_source, "vehicle": can.vehicle_source}[
-        role
-    ]
+    return {"engine": can.engine_source, "transmission": can.transmission_source, "vehicle": can.vehicle_source}[role]
 
 
 def _pick(decoded: DecodedLogLike, spn: int, sa: int) -> tuple[int, int] | None:
@@ -1158,7 +1155,10 @@ def read_gnss_csv(path: str | Path, *, time_offset: float = 0.0, skip_bad: bool 
     if first is None:
         raise LogFormatError(f"{src}: empty GNSS CSV; expected a header with 'time' and 'speed_m_s' or 'speed_kmh'")
     dialect = ";" if lines[first].count(";") > lines[first].count(",") else ","
-    header = [h.strip().lower() for h in next(csv.reader([lines[first]], delimiter=dialect))]
+    try:
+        header = [h.strip().lower() for h in next(csv.reader([lines[first]], delimiter=dialect))]
+    except (csv.Error, StopIteration) as exc:
+        raise LogFormatError(f"{src}: line {first + 1}: unreadable CSV header: {exc}") from None
     if "time" not in header:
         raise LogFormatError(f"{src}: line {first + 1}: header {header} has no 'time' column")
     if "speed_m_s" in header:
@@ -1171,12 +1171,14 @@ def read_gnss_csv(path: str | Path, *, time_offset: float = 0.0, skip_bad: bool 
     times: list[float] = []
     speeds: list[float] = []
     bad = 0
-    for lineno, row in enumerate(
-        csv.reader(io.StringIO("\n".join(lines[first + 1 :])), delimiter=dialect), start=first + 2
-    ):
-        if not row or all(not c.strip() for c in row) or row[0].lstrip().startswith("#"):
+    for lineno, line in enumerate(lines[first + 1 :], start=first + 2):
+        if not line.strip() or line.lstrip().startswith("#"):
             continue
         try:
+            try:
+                row = next(csv.reader([line], delimiter=dialect))  # one record per line
+            except csv.Error as exc:
+                raise ValueError(f"unreadable CSV: {exc}") from None
             if len(row) != len(header):
                 raise ValueError(f"{len(row)} fields, the header has {len(header)}")
             t = _parse_time(row[i_t].strip())
