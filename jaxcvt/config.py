@@ -47,6 +47,8 @@ __all__ = [
     "Hydrostatic",
     "Limits",
     "Machine",
+    "Maps",
+    "ModeRules",
     "Params",
     "Parasitic",
     "PowerRegression",
@@ -371,6 +373,49 @@ class Sim:
     background_rate: float = param(lo=0.0, hi=10000.0, doc="total bus load with --background, frames/s")
 
 
+@dataclass(frozen=True, kw_only=True)
+class ModeRules:
+    """Operating-mode classifier thresholds (:mod:`jaxcvt.analysis.modes`, docs/fleet.md). Estimation only."""
+
+    V_stop: float = param(default=1.0, unit="km/h", lo=0.0, hi=10.0, doc="below this ground speed the tractor stands")
+    V_transport: float = param(default=14.0, unit="km/h", lo=1.0, hi=60.0,
+                               doc="at or above this ground speed the tractor is in transport")
+    F_pass: float = param(default=10.0, unit="kN", lo=0.0, hi=200.0, doc="drawbar force of an implement in work")
+    turn_rate: float = param(default=0.05, unit="rad/s", lo=0.0, hi=10.0,
+                             doc="heading rate above which a slow 4WD tractor is turning (headland)")
+    smooth: float = param(default=2.0, unit="s", lo=0.0, hi=60.0,
+                          doc="centred moving-average window of force and heading rate")
+    stop_bridge: float = param(default=30.0, unit="s", lo=0.0, hi=3600.0,
+                               doc="a shorter stop between two transport runs is transport (traffic)")
+    fill_max: float = param(default=10.0, unit="s", lo=0.0, hi=3600.0,
+                            doc="an ambiguous moving sample takes the nearest detected label within this time")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Maps:
+    """Fleet maps (:mod:`jaxcvt.analysis.maps`, docs/fleet.md): fixed bin edges and fixed-point units.
+
+    Edges are ``linspace(0, max, n + 1)``; fixed edges make per-file partials add up exactly.
+    SFC stays in g/kWh (the unit of the samples' ``sfc`` column); sums are integers of
+    ``sfc_quantum_gkwh``. Estimation only (not in the tables).
+    """
+
+    F_d_max: float = param(default=150.0, unit="kN", lo=1.0, hi=1000.0, doc="upper force edge of the maps")
+    n_F: int = param(default=100, lo=2, hi=2000, doc="force bins of the frequency and SFC maps")
+    V_grd_max: float = param(default=60.0, unit="km/h", lo=1.0, hi=200.0, doc="upper speed edge of the maps")
+    n_V: int = param(default=100, lo=2, hi=2000, doc="speed bins of the frequency and SFC maps")
+    mode_F_d_max: float = param(default=150.0, unit="kN", lo=1.0, hi=1000.0, doc="upper force edge, mode grid")
+    mode_n_F: int = param(default=60, lo=2, hi=2000, doc="force bins of the mode grid")
+    mode_V_grd_max: float = param(default=60.0, unit="km/h", lo=1.0, hi=200.0, doc="upper speed edge, mode grid")
+    mode_n_V: int = param(default=60, lo=2, hi=2000, doc="speed bins of the mode grid")
+    sfc_quantum_gkwh: float = param(default=0.001, lo=1e-6, hi=10.0, doc="g/kWh per integer unit of the SFC sums")
+    sfc_map_max_gkwh: float = param(default=5000.0, lo=1.0, hi=1e6,
+                                    doc="vehicle SFC above this (g/kWh) is counted, not summed into the mean map")
+    sfc_hist_max_gkwh: float = param(default=1000.0, lo=1.0, hi=1e5, doc="upper edge of the SFC histograms, g/kWh")
+    n_sfc_hist: int = param(default=500, lo=2, hi=100000, doc="bins of the engine and vehicle SFC histograms")
+    modes: ModeRules = param(default_factory=ModeRules, doc="operating-mode classifier thresholds")
+
+
 # --------------------------------------------------------------------------- top level
 
 
@@ -393,6 +438,7 @@ class Params:
     engine_map: EngineMap
     sim: Sim
     can: Can = param(default_factory=Can, doc="CAN decoding: source addresses, transport-protocol caps")
+    maps: Maps = param(default_factory=Maps, doc="fleet maps: bin edges, fixed-point units, mode rules")
     source: str = param(default="<string>", doc="file the parameters came from")
     text: str = param(default="", doc="the full parameter file text")
     raw: Mapping[str, Any] = param(default_factory=dict, doc="the parsed TOML as read")
