@@ -128,18 +128,10 @@ class Flag(enum.IntFlag):
     SLIP_UNDEFINED = 1 << 13  #: slip NaN: |V_th| below prep.V_th_min or a speed missing
     FUEL_MISSING = 1 << 14  #: fuel_rate NaN
     THETA_F_MISSING = 1 << 15  #: theta_f NaN
-    OMEGA_MISSING = 1 << 16  #: omega_ice NaN (cannot happen inside a segment; kept for completeness)
 
 
 #: Rows carrying any of these bits are not usable for the estimate (see :func:`usable`).
-EXCLUDE = (
-    Flag.PTO_ACTIVE
-    | Flag.T_REF_UNKNOWN
-    | Flag.ENGINE_STOPPED
-    | Flag.TORQUE_MISSING
-    | Flag.PIN_MISSING
-    | Flag.OMEGA_MISSING
-)
+EXCLUDE = Flag.PTO_ACTIVE | Flag.T_REF_UNKNOWN | Flag.ENGINE_STOPPED | Flag.TORQUE_MISSING | Flag.PIN_MISSING
 
 #: The pseudo (SPN, source address) under which a GNSS sidecar's speed is pushed.
 GNSS_SOURCE = (-1, -1)
@@ -399,9 +391,13 @@ class _Tally:
         rep.warmup_samples = self.flags["WARMUP"]
 
 
-def usable(df: pd.DataFrame) -> Bool[np.ndarray, " n"]:
-    """Rows fit for the estimate: none of the :data:`EXCLUDE` bits (PTO active, no T_ref, ...) set."""
-    return (df["flags"].to_numpy().astype(np.int64) & int(EXCLUDE)) == 0
+def usable(df: pd.DataFrame, *, strict: bool = False) -> Bool[np.ndarray, " n"]:
+    """Rows fit for the estimate: none of the :data:`EXCLUDE` bits (PTO active, no T_ref, ...) set.
+
+    ``strict`` also drops rows still in the causal filter's warm-up or left unfiltered.
+    """
+    mask = int(EXCLUDE) | (int(Flag.WARMUP | Flag.UNFILTERED) if strict else 0)
+    return (df["flags"].to_numpy().astype(np.int64) & mask) == 0
 
 
 # --------------------------------------------------------------------------- resampling helpers
@@ -567,7 +563,6 @@ def _assemble(
         T_ice = np.where(stopped, np.nan, net_torque(P_g, P_p, P_l, P_c, omega_ice))  # Eq. (4)
     flags |= np.where(~np.isfinite(T_ref), int(Flag.T_REF_UNKNOWN), 0)
     flags |= np.where(stopped & np.isfinite(omega_ice), int(Flag.ENGINE_STOPPED), 0)
-    flags |= np.where(~np.isfinite(omega_ice), int(Flag.OMEGA_MISSING), 0)
     flags |= np.where(~(np.isfinite(ch["T_pct"]) & np.isfinite(ch["T_f_pct"])), int(Flag.TORQUE_MISSING), 0)
 
     V_th = ch["V_th"]

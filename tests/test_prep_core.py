@@ -342,6 +342,14 @@ def test_engine_torque_equations_by_hand(params):
     np.testing.assert_allclose(df["slip"].to_numpy()[(t > 0.5) & (t < 9.5)], (2.0 - 1.8) / 2.0, rtol=1e-9)
 
 
+def test_strict_usable_drops_the_causal_warmup(params):
+    df, _ = preprocess(_const_log(), params, causal=True)
+    warm = (df["flags"].to_numpy() & Flag.WARMUP) != 0
+    assert 100 < warm.sum() < 300 and usable(df)[warm].all()
+    np.testing.assert_array_equal(usable(df, strict=True), usable(df) & ~warm)
+    assert usable(df, strict=True).sum() > 500
+
+
 def test_engine_stopped_and_standstill_give_nan_and_flags(params):
     df, _ = preprocess(_const_log(omega=0.0, v_th=0.0, v_grd=0.0), params)
     assert np.isnan(df["T_ice"]).all() and np.isnan(df["slip"]).all()
