@@ -40,6 +40,7 @@ __all__ = [
     "Model",
     "PointState",
     "make_model",
+    "model_summary",
     "solve_point",
     "unit_nets",
 ]
@@ -141,6 +142,34 @@ def driveline_efficiency(params: Params) -> float:
     """
     dl = params.driveline
     return float(dl.eta_m ** min(dl.n_gears_2wd, dl.n_gears_4wd))
+
+
+def model_summary(params: Params) -> dict[str, float]:
+    """SI attributes for the tables' ``/params`` group (everything the model uses besides the stages)."""
+    tr, hy, dl = params.transmission, params.hydrostatic, params.driveline
+    stages = resolve_stages(params)
+    return {
+        "p_max": hy.p_max,
+        "omega_u1_max": hy.omega_u1_max,
+        "omega_u2_max": hy.omega_u2_max,
+        "T_wheels_max": params.limits.T_wheels_max,
+        "rear_axle_ratio": dl.rear_axle_ratio,
+        "rolling_radius_rear": dl.rolling_radius_rear,
+        "eta_driveline_limit": driveline_efficiency(params),
+        "tau_I": tr.tau_I,
+        "tau_OG": tr.tau_OG,
+        "tau_RU2": tr.tau_RU2,
+        "eta_OG": tr.eta_OG,
+        "eta_gw": tr.eta_gw,
+        "D_u1": hy.D_u1,
+        "D_u2": hy.D_u2,
+        "toll": params.grid.toll,
+        "max_iter": float(params.grid.max_iter),
+        "n_stages": float(len(stages)),
+        "relax_min": RELAX_MIN,
+        "ulp_rule": float(ULP_RULE),
+        "T_pin_max": params.limits.T_wheels_max / (dl.rear_axle_ratio * driveline_efficiency(params)),
+    }
 
 
 def make_model(

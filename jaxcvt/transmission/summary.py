@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-from jaxcvt import units
 from jaxcvt.config import Params
 from jaxcvt.errors import SolverError
 from jaxcvt.transmission.layout import lossless_member_speed, resolve_stages
-from jaxcvt.transmission.model import driveline_efficiency
+from jaxcvt.transmission.model import model_summary
 
 __all__ = [
     "ground_speed",
@@ -60,28 +59,3 @@ def pinion_torque_at_pressure_limit(params: Params, lam: float, stage: int) -> f
     R = tr.tau_I if st.is_carrier else tr.tau_I * (st.tau - 1.0) / (st.tau - tr.tau_I)
     T_u2 = hy.p_max * hy.D_u2 / (2.0 * 3.141592653589793)  # |T_u2| at p_max, A.8 loss-free
     return abs(tr.tau_RU2 * (R - 1.0) / st.k * T_u2)
-
-
-def model_summary(params: Params) -> dict[str, float]:
-    """SI attributes for the tables' ``/params`` group (everything the model uses besides the stages)."""
-    tr, hy, dl = params.transmission, params.hydrostatic, params.driveline
-    return {
-        "p_max": hy.p_max,
-        "omega_u1_max": hy.omega_u1_max,
-        "omega_u2_max": hy.omega_u2_max,
-        "T_wheels_max": params.limits.T_wheels_max,
-        "rear_axle_ratio": dl.rear_axle_ratio,
-        "rolling_radius_rear": dl.rolling_radius_rear,
-        "eta_driveline_limit": driveline_efficiency(params),
-        "tau_I": tr.tau_I,
-        "tau_OG": tr.tau_OG,
-        "tau_RU2": tr.tau_RU2,
-        "eta_OG": tr.eta_OG,
-        "eta_gw": tr.eta_gw,
-        "D_u1": hy.D_u1,
-        "D_u2": hy.D_u2,
-        "toll": params.grid.toll,
-        "max_iter": float(params.grid.max_iter),
-        "n_stages": float(len(tr.stages)),
-        "top_speed_at_1600rpm": top_speed(params, units.rpm_to_rad_s(1600.0)),
-    }
