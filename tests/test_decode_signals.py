@@ -251,3 +251,11 @@ def test_fuzz_decoder_books_balance(rows: list) -> None:
         assert len(s) == st_.samples[key]
         assert np.isnan(s.value).sum() == st_.nan_counts[key].total
     assert sum(st_.messages.values()) == st_.frames_decoded + sum(st_.tp_messages.values())
+
+
+def test_state_value_named_by_the_dbc_is_not_an_error() -> None:
+    # SPN 899 engine torque mode: 14 is "other" (a state), 15 not available
+    rows = [(0.0, EEC1, 0, bytes([14]) + eec1(8000, 150)[1:]), (0.1, EEC1, 0, bytes([15]) + eec1(8000, 150)[1:])]
+    dec = decode_frames(frames(rows))
+    np.testing.assert_array_equal(dec.get(899).value, [14.0, np.nan])
+    assert dec.stats.nan_counts[(899, 0)].error == 0

@@ -13,7 +13,8 @@ Missing data are NaN, never numbers, and every NaN is counted per (SPN, source) 
 
 * J1939 not-available / error values (J1939-71): for a field of 8, 16, 24 or 32 bits the top
   byte decides: 0xFF not available, 0xFE error, 0xFB-0xFD reserved / parameter specific;
-  a field of 2-7 bits is not available when all ones and an error when all ones minus one.
+  a field of 2-7 bits is not available when all ones and an error when all ones minus one
+  (unless the DBC's value table names that value as something other than an error).
   One exception: SPN 2978 (EEC3 byte 5) raw 0xFB means "parasitic losses are included in SPN
   514"; it is kept (as 126 %, :data:`PARASITIC_LOSSES_INCLUDED_PERCENT`).
 * values outside the DBC's [minimum, maximum] (e.g. SPN 4154 raw 8-15);
@@ -29,6 +30,7 @@ live bus batch by batch; :func:`decode_frames` and :func:`decode_log` wrap it.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -138,6 +140,30 @@ class DecodeStats:
     def nan_total(self) -> int:
         return sum(c.total for c in self.nan_counts.values())
 
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready counters (for Parquet metadata and reports)."""
+        return {
+            "frames": self.frames,
+            "frames_standard": self.frames_standard,
+            "frames_error_or_remote": self.frames_error_or_remote,
+            "frames_decoded": self.frames_decoded,
+            "time_start": self.time_start,
+            "time_end": self.time_end,
+            "messages": {f"{pgn}/{sa}": n for (pgn, sa), n in sorted(self.messages.items())},
+            "tp_messages": {f"{pgn}/{sa}": n for (pgn, sa), n in sorted(self.tp_messages.items())},
+            "transport": self.tp.as_dict(),
+            "samples": {f"{spn}/{sa}": n for (spn, sa), n in sorted(self.samples.items())},
+            "nan_counts": {
+                f"{spn}/{sa}": {**dataclasses.asdict(c), "total": c.total}
+                for (spn, sa), c in sorted(self.nan_counts.items())
+                if c.total
+            },
+            "chosen_sources": {str(k): v for k, v in self.chosen_sources.items()},
+            "unsupported": list(self.unsupported),
+            "unconverted_units": list(self.unconverted_units),
+            "duplicate_spns": list(self.duplicate_spns),
+        }
+
 
 def extract_raw(
     data: UInt8[np.ndarray, "n width"], sig: SignalPlan, word: UInt64[np.ndarray, " n"] | None = None
@@ -178,9 +204,13 @@ def _classify_j1939(raw: UInt64[np.ndarray, " n"], sig: SignalPlan) -> tuple[np.
         res = (top >= lo_reserved) & (top <= 0xFD)
         return na, err, res
     if n < 8:
-        all_ones = np.uint64((1 << n) - 1)
+        all_ones = (1 << n) - 1
         z = np.zeros(raw.shape[0], dtype=bool)
-        return raw == all_ones, raw == all_ones - np.uint64(1), z
+        # A state field whose DBC names all-ones-minus-one as something else (SPN 899: 14 = "other")
+        # follows the DBC, not the generic error rule.
+        label = sig.choices.get(all_ones - 1)
+        err = z if label is not None and "error" not in label.lower() else raw == np.uint64(all_ones - 1)
+        return raw == np.uint64(all_ones), err, z
     z = np.zeros(raw.shape[0], dtype=bool)  # 9-15, 17-23 ... bits: no J1939 rule; the DBC range applies
     return z, z, z
 
@@ -303,6 +333,72 @@ class DecodedLog:
             sa = -max(candidates)[1]
             self.stats.chosen_sources[spn] = sa
         return self.series.get((spn, sa))
+
+    def gaps(self, spn: int, source_address: int | None = None, gap_max: float = 1.0) -> tuple[int, float]:
+        """Number of intervals longer than ``gap_max`` s between samples of a series, and the longest."""
+        s = self.get(spn, source_address)
+        if s is None or len(s) < 2:
+            return 0, 0.0
+        dt = np.diff(s.time)
+        return int((dt > gap_max).sum()), float(dt.max())
+
+    def pto_share(self, source_address: int | None = None) -> float:
+        """Share of valid SPN 3948 samples saying "at least one PTO engaged" (NaN without any)."""
+        s = self.get(3948, source_address)
+        if s is None:
+            return float("nan")
+        valid = np.isfinite(s.value)
+        return float((s.value[valid] == 1).mean()) if valid.any() else float("nan")
+
+    def summary(self, gap_max: float = 1.0) -> str:
+        """Human-readable lines: frames, messages per PGN and source, TP sessions, NaN counts, gaps, PTO."""
+        st = self.stats
+        names = {m.pgn: m.name for m in self.plan.messages if m.is_extended}
+        span = st.time_end - st.time_start if st.frames else 0.0
+        lines = [
+            f"decode: {st.frames} frames over {span:.1f} s ({st.frames_decoded} single frames of DBC messages, "
+            f"{st.frames_standard} 11-bit, {st.frames_error_or_remote} error/remote); DBC {self.plan.source}"
+        ]
+        for (pgn, sa), n in sorted(st.messages.items()):
+            tp = st.tp_messages.get((pgn, sa), 0)
+            via = f" ({tp} by transport protocol)" if tp else ""
+            lines.append(f"decode:   {names.get(pgn, '?'):<6} PGN {pgn:>6} SA {sa:>3}: {n} messages{via}")
+        other = {k: n for k, n in st.pgns_seen.items() if k[0] not in names}
+        lines.append(
+            f"decode: {len(other)} other (PGN, source) pairs on the bus, {sum(other.values())} frames, not in the DBC"
+        )
+        tp = st.tp
+        lines.append(
+            f"decode: transport: {tp.completed} completed (BAM {tp.completed_bam}, RTS/CTS {tp.completed_rts}), "
+            f"{tp.aborted} aborted, {tp.timed_out} timed out, {tp.replaced} replaced, {tp.dropped_at_cap} dropped at "
+            f"the cap, {tp.rejected_size} over 1785 bytes, {tp.invalid_cm} invalid TP.CM, {tp.dt_orphan} orphan and "
+            f"{tp.dt_out_of_order} out-of-order TP.DT, {tp.open_at_end} open at the end"
+        )
+        for (spn, sa), c in sorted(st.nan_counts.items()):
+            if c.total:
+                lines.append(
+                    f"decode:   NaN SPN {spn} SA {sa}: {c.total} of {st.samples.get((spn, sa), 0)} "
+                    f"(not available {c.not_available}, error {c.error}, reserved {c.reserved}, "
+                    f"out of range {c.out_of_range}, short frame {c.short})"
+                )
+        if not any(c.total for c in st.nan_counts.values()):
+            lines.append("decode: no NaN values")
+        for spn in (190, 513, 84, 183):
+            n, longest = self.gaps(spn, None, gap_max)
+            if self.get(spn) is not None:
+                lines.append(
+                    f"decode: gaps SPN {spn}: {n} longer than {gap_max:g} s (longest interval {longest:.3f} s)"
+                )
+        pto = self.pto_share()
+        lines.append(
+            "decode: PTO: no SPN 3948 in the log"
+            if not np.isfinite(pto)
+            else f"decode: PTO engaged in {100 * pto:.1f} % of SPN 3948 samples"
+        )
+        lines.extend(f"decode: not decoded: {u}" for u in st.unsupported)
+        lines.extend(f"decode: unit kept as in the DBC: {u}" for u in st.unconverted_units)
+        lines.extend(f"decode: duplicate {d}" for d in st.duplicate_spns)
+        return "\n".join(lines)
 
     def to_long_frame(self) -> pd.DataFrame:
         """Long form of every SPN series: ``time`` (s), ``source_address``, ``pgn``, ``spn``, ``value`` (SI)."""
