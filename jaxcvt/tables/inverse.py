@@ -54,9 +54,10 @@ def invert_stage(
     n_rows = w.shape[0]
     # A NaN point never brackets a node: -inf keeps the running maximum unchanged.
     env = np.maximum.accumulate(np.where(np.isfinite(w), w, -np.inf), axis=1)
-    lo = env[:, 0]
-    hi = env[:, -1]
     finite_env = np.where(np.isfinite(env), env, np.nan)
+    hi = env[:, -1]
+    # the running maximum's first finite value is the curve's lowest reachable speed
+    lo = np.where(np.isfinite(hi), np.nanmin(np.where(np.isfinite(env), env, np.inf), axis=1), np.inf)
     any_finite = bool(np.isfinite(finite_env).any())
     base = float(np.nanmin(finite_env)) if any_finite else 0.0
     span = float(np.nanmax(finite_env)) - base if any_finite else 0.0
