@@ -749,10 +749,10 @@ class CausalPreprocessor:
         for st in targets:
             tt, vv = t, v
             st.n_in += tt.size
-            if st.chan.kind != "discrete":  # a missing value of a continuous or held signal is no sample
-                keep = np.isfinite(vv)
-                st.n_nan += int((~keep).sum())
-                tt, vv = tt[keep], vv[keep]
+            # a sample without a time, or a missing value of a continuous or held signal, is no sample
+            keep = np.isfinite(tt) & (np.isfinite(vv) | (st.chan.kind == "discrete"))
+            st.n_nan += int((~keep).sum())
+            tt, vv = tt[keep], vv[keep]
             late = tt <= self._until
             if late.any():
                 self._late += int(late.sum())

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from dataclasses import dataclass, field
 
@@ -395,6 +396,25 @@ def test_missing_signals_are_nan_and_flagged(params):
     assert any("pto_state" in m for m in rep.missing) and any("V_th" in m for m in rep.missing)
     assert rep.nan_counts["T_ice"] == 500 and rep.nan_counts["omega_ice"] == 0
     assert df.attrs["units"] == PREP_UNITS
+    meta = json.loads(json.dumps(rep.to_dict()))  # goes into the Parquet metadata as JSON
+    assert meta["samples"] == 500 and meta["flag_counts"]["T_REF_UNKNOWN"] == 500
+
+
+def test_engine_speed_never_available_gives_an_empty_frame(params):
+    t = np.arange(0, 3, 0.01)
+    log = Log().add(190, t, np.nan).add(513, t, 20.0)
+    for causal in (False, True):
+        df, rep = preprocess(log, params, causal=causal)
+        assert len(df) == 0 and list(df.columns) == list(PREP_COLUMNS)
+        assert rep.samples == 0 and rep.segments == 0
+    assert "no samples" in rep.summary()
+
+
+def test_push_drops_samples_without_time(params):
+    cp = CausalPreprocessor(params)
+    cp.push(190, 0, [0.0, np.nan, 0.02, 0.03], 150.0)
+    df = cp.pull(0.03)
+    assert len(df) == 4 and cp.report.input_nan["omega_ice"] == 1
 
 
 def test_no_engine_speed_is_a_clear_error(params):
