@@ -1,0 +1,88 @@
+"""Wheel-soil relations of the simulator: slip from net traction, and the 'true' traction efficiency.
+
+* Field (4WD): slip from Brixius' net traction ratio (ASABE D497, model-notes section 5),
+  ``NT(s) = GT(s) - MRR(s)`` with ``GT = 0.88 (1 - e^{-0.1 Bn})(1 - e^{-7.5 s}) + 0.04`` and
+  ``MRR = 1/Bn + 0.04 + 0.5 s / sqrt(Bn)``, inverted for ``s`` by bisection on its rising branch.
+  ``NT`` peaks (about 0.74 at Bn = 30, s = 0.56): a demand above the peak cannot be pulled and is
+  reported, never silently met.
+* Road (2WD): a linear slip stiffness, ``s = NT / k_slip_road`` (the seed: road slip below 0.02).
+* The traction efficiency that turns axle power into drawbar power (Eq. 5) is the estimator's own
+  Eq. (6) (``soil = "eq6"``, default) or Brixius' ``TE`` (``soil = "brixius"``), both taken from
+  :mod:`jaxcvt.estimate` so that simulator and estimator share one definition.
+
+Numpy in and out: these run once per mission, before the solver.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from jaxtyping import Bool, Float
+
+from jaxcvt.config import Params
+from jaxcvt.estimate import brixius_traction_efficiency, traction_efficiency
+
+__all__ = ["brixius_net_traction", "eta_te", "net_traction_peak", "slip_from_force"]
+
+_S_HI = 0.95  # bisection bracket; the rising branch ends well before (about 0.56 at Bn = 30)
+
+
+def brixius_net_traction(slip: Float[np.ndarray, "*n"], Bn: float) -> Float[np.ndarray, "*n"]:
+    """Brixius net traction ratio ``NT = GT - MRR`` (ASABE D497) at ``slip``."""
+    GT = 0.88 * (1.0 - np.exp(-0.1 * Bn)) * (1.0 - np.exp(-7.5 * slip)) + 0.04
+    MRR = 1.0 / Bn + 0.04 + 0.5 * slip / np.sqrt(Bn)
+    return GT - MRR
+
+
+def net_traction_peak(Bn: float) -> tuple[float, float]:
+    """(slip, NT) where Brixius' net traction ratio peaks: ``dNT/ds = 0``."""
+    a = 0.88 * (1.0 - np.exp(-0.1 * Bn))
+    s_peak = float(np.log(7.5 * a * np.sqrt(Bn) / 0.5) / 7.5)
+    return s_peak, float(brixius_net_traction(np.asarray(s_peak), Bn))
+
+
+def slip_from_force(
+    F_d: Float[np.ndarray, " n"],
+    W_driven: Float[np.ndarray, " n"],
+    four_wd: Bool[np.ndarray, " n"],
+    params: Params,
+) -> tuple[Float[np.ndarray, " n"], Bool[np.ndarray, " n"]]:
+    """Slip for a net traction force ``F_d`` on driven-axle weight ``W_driven`` (N).
+
+    Returns ``(slip, over_peak)``: ``over_peak`` marks 4WD samples whose traction ratio exceeds
+    Brixius' peak (the slip is then the peak slip; the caller reduces the force and says so).
+    Below ``NT(0) = -1/Bn`` (braking in the field) the slip continues linearly with the slope at 0.
+    """
+    tr = params.traction
+    F_d = np.asarray(F_d, dtype=np.float64)
+    W = np.asarray(W_driven, dtype=np.float64)
+    nt = F_d / W
+    s_peak, nt_peak = net_traction_peak(tr.Bn)
+    # field: bisection on the rising branch [0, s_peak]
+    lo = np.zeros_like(nt)
+    hi = np.full_like(nt, s_peak)
+    target = np.minimum(nt, nt_peak)
+    for _ in range(60):  # 2^-60 of the bracket: exact to float64
+        mid = 0.5 * (lo + hi)
+        above = brixius_net_traction(mid, tr.Bn) > target
+        hi = np.where(above, mid, hi)
+        lo = np.where(above, lo, mid)
+    s_field = 0.5 * (lo + hi)
+    nt0 = -1.0 / tr.Bn
+    slope0 = 7.5 * 0.88 * (1.0 - np.exp(-0.1 * tr.Bn)) - 0.5 / np.sqrt(tr.Bn)
+    s_field = np.where(nt < nt0, (nt - nt0) / slope0, s_field)
+    s_road = nt / tr.k_slip_road
+    four_wd = np.asarray(four_wd, dtype=bool)
+    slip = np.where(four_wd, s_field, s_road)
+    over_peak = four_wd & (nt > nt_peak)
+    return slip, over_peak
+
+
+def eta_te(slip: Float[np.ndarray, " n"], four_wd: Bool[np.ndarray, " n"], params: Params) -> Float[np.ndarray, " n"]:
+    """The 'true' traction efficiency of seed Eq. (6): the soil model in 4WD, 1 in 2WD."""
+    tr = params.traction
+    s = np.asarray(slip, dtype=np.float64)
+    if params.sim.soil == "brixius":
+        te = np.asarray(brixius_traction_efficiency(s, tr.Bn), dtype=np.float64)
+    else:
+        te = np.asarray(traction_efficiency(s, tr.E, tr.F, tr.G, tr.H), dtype=np.float64)
+    return np.where(np.asarray(four_wd, dtype=bool), te, 1.0)
