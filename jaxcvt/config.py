@@ -237,9 +237,12 @@ class Prep:
     cutoff: float = param(lo=0.001, hi=1000.0, doc="Butterworth low-pass cutoff, Hz (seed: 1 Hz)")
     filter_order: int = param(lo=1, hi=12, doc="Butterworth filter order (seed: 4)")
     gap_max: float = param(unit="s", lo=0.001, hi=3600.0, doc="a longer gap between samples splits the record")
-    slow_hold_max: float = param(unit="s", lo=0.001, hi=86400.0, doc="how long a slow signal (fuel temperature) is held")
+    slow_hold_max: float = param(unit="s", lo=0.001, hi=86400.0, doc="how long the fuel temperature is held")
     interp_continuous: Literal["cubic", "pchip", "linear"] = param(
         default="cubic", doc="offline interpolation of continuous signals (seed: spline)"
+    )
+    causal_lag: float = param(
+        unit="s", lo=0.0, hi=10.0, doc="causal resampling: 0 zero-order hold; > 0 linear interpolation at t - lag"
     )
     omega_ice_min: float = param(unit="rpm", lo=0.0, hi=1000.0, doc="below this engine speed Eq. (4) is NaN")
     V_th_min: float = param(unit="km/h", lo=0.0, hi=50.0, doc="below this wheel speed the slip (Eq. 7) is NaN")

@@ -442,6 +442,36 @@ def _zoh(t_s: np.ndarray, v_s: np.ndarray, t_grid: np.ndarray, hold_max: float) 
     return out
 
 
+def _lin_past(t_s: np.ndarray, v_s: np.ndarray, t_grid: np.ndarray, lag: float, gap_max: float) -> np.ndarray:
+    """Causal linear interpolation: the signal at ``t - lag`` from samples at or before ``t`` only.
+
+    Between two samples no further apart than ``gap_max`` that have both arrived by ``t`` the value
+    is interpolated at ``t - lag``; when the later one has not arrived yet, the last sample is held
+    (zero-order hold, NaN once older than ``gap_max``); before the signal's first sample at
+    ``t - lag``: NaN. Only samples with time <= t are read, so the output is causal; it lags the
+    signal by ``lag`` where the samples come at least every ``lag`` seconds.
+    """
+    out = np.full(t_grid.shape, np.nan)
+    if t_s.size == 0 or t_grid.size == 0:
+        return out
+    tq = t_grid - lag
+    i = np.searchsorted(t_s, tq, side="right") - 1  # last sample at or before t - lag
+    j = np.searchsorted(t_s, t_grid, side="right") - 1  # last sample arrived by t
+    ok = i >= 0
+    i_c = np.clip(i, 0, t_s.size - 1)
+    nxt = np.clip(i_c + 1, 0, t_s.size - 1)
+    bracket = ok & (j > i)  # the sample after t - lag has arrived by t
+    span = t_s[nxt] - t_s[i_c]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        w = np.where(span > 0, (tq - t_s[i_c]) / span, 0.0)
+    interp = v_s[i_c] + w * (v_s[nxt] - v_s[i_c])
+    held = v_s[i_c]
+    out = np.where(bracket & (span <= gap_max), interp, np.nan)
+    hold_ok = ok & ~bracket & (t_grid - t_s[i_c] <= gap_max)
+    out = np.where(hold_ok, held, out)
+    return out
+
+
 def _runs(t_s: np.ndarray, gap_max: float) -> list[tuple[int, int]]:
     """Index ranges [i0, i1) of samples no further apart than ``gap_max``."""
     if t_s.size == 0:
@@ -654,10 +684,11 @@ class _State:
     chan: _Channel
     key: tuple[int, int] | None  # locked (spn, sa); None until the first sample with sa = -1
     hold: float
+    lag: float = 0.0
     pend_t: list[np.ndarray] = field(default_factory=list)
     pend_v: list[np.ndarray] = field(default_factory=list)
-    last_t: float = math.nan
-    last_v: float = math.nan
+    tail_t: np.ndarray = field(default_factory=lambda: np.empty(0))  # samples still needed by later rows
+    tail_v: np.ndarray = field(default_factory=lambda: np.empty(0))
     first_t: float = math.inf
     zi: np.ndarray | None = None
     run_len: int = 0
@@ -713,7 +744,8 @@ class CausalPreprocessor:
             hold = {"continuous": prep.gap_max, "discrete": prep.gap_max, "held": prep.slow_hold_max}[ch.kind]
             if ch.name == "T_ref":
                 hold = math.inf  # a constant of the engine: held from its first arrival on
-            self._states[ch.name] = _State(ch, key, hold)
+            lag = prep.causal_lag if ch.kind == "continuous" else 0.0
+            self._states[ch.name] = _State(ch, key, hold, lag)
         self._next_k: int | None = None
         self._last_k: int | None = None
         self._until = -math.inf
@@ -786,11 +818,12 @@ class CausalPreprocessor:
             t = v = np.empty(0)
         if t.size:
             st.first_t = min(st.first_t, float(t[0]))
-        if math.isfinite(st.last_t):
-            t = np.concatenate([[st.last_t], t])
-            v = np.concatenate([[st.last_v], v])
-        if t.size:
-            st.last_t, st.last_v = float(t[-1]), float(v[-1])
+        if st.tail_t.size:
+            t = np.concatenate([st.tail_t, t])
+            v = np.concatenate([st.tail_v, v])
+        # keep what later rows can still reach: the last sample at or before until - lag, and all after it
+        i0 = max(0, int(np.searchsorted(t, until - st.lag, side="right")) - 1)
+        st.tail_t, st.tail_v = t[i0:], v[i0:]
         return t, v
 
     def _grid(self, t_core: np.ndarray, until: float) -> np.ndarray:
@@ -821,7 +854,7 @@ class CausalPreprocessor:
         self._until = until
         k = self._grid(samples["omega_ice"][0], until)
         t = k / self.fs
-        ch = {name: _zoh(ts, vs, t, self._states[name].hold) for name, (ts, vs) in samples.items()}
+        ch = {name: self._resample(self._states[name], ts, vs, t) for name, (ts, vs) in samples.items()}
         inside = np.isfinite(ch["omega_ice"])
         k, t = k[inside], t[inside]
         ch = {name: x[inside] for name, x in ch.items()}
@@ -852,6 +885,12 @@ class CausalPreprocessor:
         self.report.input_samples = {n: st.n_in for n, st in self._states.items()}
         self.report.input_nan = {n: st.n_nan for n, st in self._states.items()}
         return df
+
+    def _resample(self, st: _State, ts: np.ndarray, vs: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Causal resampling of one channel: zero-order hold, or linear interpolation of the past at t - lag."""
+        if st.lag > 0:
+            return _lin_past(ts, vs, t, st.lag, st.hold)
+        return _zoh(ts, vs, t, st.hold)
 
     def _filter(self, st: _State, x: np.ndarray, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Causal Butterworth with carried state over the finite runs of ``x``; also the warm-up mask."""

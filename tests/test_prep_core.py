@@ -21,6 +21,7 @@ from jaxcvt.prep import (
     Flag,
     GnssTrack,
     _interp,
+    _lin_past,
     _zoh,
     preprocess,
     usable,
@@ -245,7 +246,9 @@ def test_short_segment_flagged_not_crashing(params):
 # --------------------------------------------------------------------------- one causal implementation
 
 
-def test_streamed_batches_equal_the_offline_causal_run(params):
+@pytest.mark.parametrize("lag", [0.0, 0.15])
+def test_streamed_batches_equal_the_offline_causal_run(params, lag):
+    params = with_prep(params, causal_lag=lag)
     log = full_log(30.0, gap=(12.0, 14.5))
     t190 = log.series[(190, 0)].value.copy()
     t190[300:305] = np.nan  # not-available values inside a segment
@@ -280,6 +283,27 @@ def test_streamed_batches_equal_the_offline_causal_run(params):
     assert cp.report.late_samples == 0
 
 
+def test_causal_linear_interpolation_of_the_past():
+    t_s = np.arange(30) / 10  # a ramp v = 2 t sampled at 10 Hz, on the grid's own doubles
+    v_s = 2.0 * t_s
+    grid = np.arange(0, 300) / 100
+    got = _lin_past(t_s, v_s, grid, lag=0.1, gap_max=1.0)
+    ok = grid >= 0.1 - 1e-12
+    np.testing.assert_allclose(got[ok], 2.0 * (grid[ok] - 0.1), atol=1e-12)  # exactly the ramp, 0.1 s late
+    assert np.isnan(got[~ok]).all()  # before the first sample at t - lag: unknown
+    # lag shorter than the sample period: interpolate where the next sample is in, else hold
+    got = _lin_past(t_s, v_s, grid, lag=0.04, gap_max=1.0)
+    for tk, y in zip(grid[grid >= 0.04 + 1e-9], got[grid >= 0.04 + 1e-9], strict=True):
+        arrived = t_s[t_s <= tk]
+        prev = t_s[t_s <= tk - 0.04][-1]
+        want = 2.0 * (tk - 0.04) if arrived[-1] > prev else 2.0 * prev
+        assert y == pytest.approx(want, abs=1e-9)
+    # never across a gap
+    t_g = np.array([0.0, 0.1, 2.0, 2.1])
+    got = _lin_past(t_g, 2.0 * t_g, np.array([1.0, 2.05]), lag=0.1, gap_max=0.5)
+    assert np.isnan(got[0]) and np.isnan(got[1])  # t - lag = 1.95 lies in the gap between 0.1 and 2.0
+
+
 def test_late_samples_are_counted_and_applied_forward(params):
     cp = CausalPreprocessor(params)
     t = np.arange(0, 2, 0.01)
@@ -296,8 +320,10 @@ def test_late_samples_are_counted_and_applied_forward(params):
         cp.pull(1.5)
 
 
-def test_causal_uses_only_the_past(params):
+@pytest.mark.parametrize("lag", [0.0, 0.2])
+def test_causal_uses_only_the_past(params, lag):
     """Adding future samples must not change rows already emitted."""
+    params = with_prep(params, causal_lag=lag)
     t = np.arange(0, 10, 0.01)
     v = 150 + 10 * np.sin(t)
     log1 = Log().add(190, t[t <= 5], v[t <= 5])
