@@ -47,7 +47,7 @@ from jaxtyping import Bool, Float
 from scipy import interpolate, signal
 
 from jaxcvt import units
-from jaxcvt.config import Params, PowerRegression
+from jaxcvt.config import Params, PowerRegression, Prep
 from jaxcvt.errors import CanDecodeError, ConfigError, LogFormatError
 
 __all__ = [
@@ -168,7 +168,8 @@ class _Channel:
     kind: Kind
 
 
-def _channels(prep: Any, gnss: bool) -> list[_Channel]:
+def _channels(prep: Prep, gnss: bool) -> list[_Channel]:
+    """The input channels prep reads, with the V_th and V_grd sources that ``[prep]`` selects."""
     v_th_spn = _SPN_V_CCVS1 if prep.v_th_source == "ccvs1" else _SPN_V_WBSD
     chans = [
         _Channel("omega_ice", _SPN_OMEGA_ICE, "engine", "continuous"),
@@ -544,7 +545,8 @@ def _finite_runs(x: np.ndarray, starts: np.ndarray) -> list[tuple[int, int]]:
     return [(int(a), int(b)) for a, b in zip(b_idx, e_idx, strict=True)]
 
 
-def _butter(prep: Any, fs: float) -> np.ndarray:
+def _butter(prep: Prep, fs: float) -> np.ndarray:
+    """The Butterworth low-pass as second-order sections; the cutoff must lie below Nyquist."""
     if not prep.cutoff < fs / 2:
         raise ConfigError(
             f"prep.cutoff = {prep.cutoff} Hz is not below the Nyquist frequency {fs / 2} Hz of fs = {fs} Hz; "
@@ -981,7 +983,10 @@ def _resolve(
     return sources, mode, rep
 
 
-def _inputs(decoded: DecodedLogLike, sources: Mapping[str, tuple[int, int]], gnss: GnssTrack | None) -> dict:
+def _inputs(
+    decoded: DecodedLogLike, sources: Mapping[str, tuple[int, int]], gnss: GnssTrack | None
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """(time, value) of each selected channel."""
     out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     for name, key in sources.items():
         if key == GNSS_SOURCE:
