@@ -1,0 +1,48 @@
+"""``jaxcvt map INPUTS... --out DIR``: drawbar maps of a fleet of CAN logs on Dask (issue 7, docs/fleet.md)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+__all__ = ["add_map_arguments", "handler", "register"]
+
+
+def add_map_arguments(p: argparse.ArgumentParser) -> None:
+    """The arguments of ``jaxcvt map`` (shared with ``scripts/map_drawbar.py``)."""
+    p.add_argument("inputs", nargs="+", help="CAN logs: files, folders (searched recursively) or globs")
+    p.add_argument("--out", type=Path, required=True, help="output folder (maps.h5, manifest.csv, samples/, ...)")
+    p.add_argument("--params", type=Path, default=None, help="parameter file (default: tables/default.toml)")
+    p.add_argument("--machines", type=Path, default=None,
+                   help="CSV 'path,machine[,params]' giving each log's machine id and parameter file "
+                        "(default: the machine is the log's folder name)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--scheduler", default=None, help="address of a running Dask scheduler (tcp://host:8786)")
+    where.add_argument("--workers", type=int, default=None, help="local worker processes (default: one per core)")
+    p.add_argument("--memory-limit", default=None, help="memory limit per local worker, e.g. 2GiB (default: auto)")
+    p.add_argument("--tables", type=Path, default=None, help="table file (default: cached table for the parameters)")
+    p.add_argument("--cache", type=Path, default=None, help="table cache folder (default: $JAXCVT_CACHE)")
+    p.add_argument("--skip-bad", action="store_true",
+                   help="leave damaged records out and map the rest (status 'truncated') instead of failing the file")
+    p.add_argument("--no-figures", action="store_true", help="do not draw the figures")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser("map", help="force-speed, SFC and operating-mode maps of a fleet of logs (Dask)")
+    add_map_arguments(p)
+    p.set_defaults(func=handler)
+
+
+def handler(args: argparse.Namespace) -> int:
+    from jaxcvt.errors import ConfigError
+    from jaxcvt.fleet import run_fleet
+
+    if args.workers is not None and args.workers < 1:
+        raise ConfigError(f"--workers must be at least 1, got {args.workers}")
+    result = run_fleet(args.inputs, args.out, params=args.params, machines_csv=args.machines,
+                       scheduler=args.scheduler, workers=args.workers, tables=args.tables, cache_dir=args.cache,
+                       skip_bad=args.skip_bad, figures=not args.no_figures, progress=not args.no_progress,
+                       memory_limit=args.memory_limit, echo=print)
+    return result.exit_code
