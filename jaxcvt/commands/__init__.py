@@ -15,4 +15,5 @@ COMMAND_MODULES = (
     "jaxcvt.commands.simulate",
     "jaxcvt.commands.drawbar",
     "jaxcvt.commands.validate",
+    "jaxcvt.commands.map",
 )
