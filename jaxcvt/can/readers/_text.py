@@ -3,7 +3,7 @@
 A block of complete lines becomes one ``uint8`` array. Lines and whitespace-separated tokens
 are found with a few array passes; hexadecimal and decimal fields are parsed column by column
 over all lines at once. Decimal numbers are converted exactly the way Python's ``float()``
-does (correctly rounded): a field of at most 15 significant digits is an integer ``N < 2**53``
+does (correctly rounded): a field whose digits form an integer ``N < 2**53``
 over ``10**k``, both exact in float64, so one IEEE division rounds correctly (Clinger's fast
 path). Anything else (exponents, more digits) falls back to ``float()`` for just those fields.
 """
@@ -125,12 +125,24 @@ def tokenize(
 def gather(
     buf: UInt8[np.ndarray, " nbytes"], start: Int64[np.ndarray, " n"], width: int, pad: int = 32
 ) -> UInt8[np.ndarray, "n width"]:
-    """``buf[start + j]`` for j < width as an (n, width) array; ``pad`` past the buffer's end."""
-    idx = start[:, None] + np.arange(width, dtype=np.int64)[None, :]
-    out = np.where(idx < buf.size, buf[np.minimum(idx, buf.size - 1)], np.uint8(pad)) if buf.size else None
-    if out is None:
-        return np.full((start.size, width), pad, dtype=np.uint8)
-    return out.astype(np.uint8, copy=False)
+    """``buf[start + j]`` for j < width as an (n, width) array; ``pad`` outside the buffer."""
+    n = start.size
+    if buf.size < width or n == 0:
+        out = np.full((n, width), pad, dtype=np.uint8)
+        if buf.size and n:
+            idx = start[:, None] + np.arange(width, dtype=np.int64)[None, :]
+            inside = (idx >= 0) & (idx < buf.size)
+            out[inside] = buf[idx[inside]]
+        return out
+    # rows of a sliding-window view: one n x width byte copy, no index matrix
+    s = np.clip(start, 0, buf.size - width)
+    out = np.lib.stride_tricks.sliding_window_view(buf, width)[s]
+    edge = np.flatnonzero(s != start)
+    if edge.size:
+        idx = start[edge, None] + np.arange(width, dtype=np.int64)[None, :]
+        inside = (idx >= 0) & (idx < buf.size)
+        out[edge] = np.where(inside, buf[np.clip(idx, 0, buf.size - 1)], np.uint8(pad))
+    return out
 
 
 def parse_hex(
@@ -140,16 +152,17 @@ def parse_hex(
     width = end - start
     ok = (width >= 1) & (width <= max_width)
     n = start.size
-    val = np.zeros(n, dtype=np.uint64)
     if n == 0:
-        return val, ok
+        return np.zeros(0, dtype=np.uint64), ok
     w = int(min(max_width, max(int(width.max()), 1)))
     digits = HEX_LUT[gather(buf, start, w)]
-    active = np.arange(w)[None, :] < width[:, None]
+    col = np.arange(w)[None, :]
+    active = col < width[:, None]
     ok &= ~(active & (digits == 255)).any(axis=1)
+    # digit j of a field of width W is worth 16**(W-1-j)
+    shift = np.clip(width[:, None] - 1 - col, 0, 15).astype(np.uint64) * np.uint64(4)
     d = np.where(active, digits, 0).astype(np.uint64)
-    for j in range(w):
-        val = np.where(active[:, j], val * np.uint64(16) + d[:, j], val)
+    val = (d << shift).sum(axis=1, dtype=np.uint64)
     return val, ok
 
 
@@ -198,39 +211,74 @@ def token_bytes(
 _POW10 = 10.0 ** np.arange(23)
 
 
+_INT_POW10 = 10 ** np.arange(19, dtype=np.int64)
+_FLOAT_CHARS = np.zeros(256, dtype=bool)
+_FLOAT_CHARS[np.frombuffer(b"0123456789.+-eE_", np.uint8)] = True
+
+
 def parse_decimal(
-    buf: UInt8[np.ndarray, " nbytes"], start: Int64[np.ndarray, " n"], end: Int64[np.ndarray, " n"]
+    buf: UInt8[np.ndarray, " nbytes"],
+    start: Int64[np.ndarray, " n"],
+    end: Int64[np.ndarray, " n"],
+    where: Bool[np.ndarray, " n"] | None = None,
 ) -> tuple[Float64[np.ndarray, " n"], Bool[np.ndarray, " n"]]:
-    """Decimal numbers in ``buf[start:end]``, bit-identical to Python's ``float()``; ok False where invalid."""
+    """Decimal numbers in ``buf[start:end]``, bit-identical to Python's ``float()``; ok False where invalid.
+
+    ``where``: only these fields are parsed (the others get 0.0 and ok False).
+    """
     n = start.size
-    val = np.zeros(n, dtype=np.float64)
-    ok = np.zeros(n, dtype=bool)
-    if n == 0:
+    if where is not None:
+        idx = np.flatnonzero(where)
+        val = np.zeros(n, dtype=np.float64)
+        ok = np.zeros(n, dtype=bool)
+        if idx.size:
+            val[idx], ok[idx] = parse_decimal(buf, start[idx], end[idx])
         return val, ok
+    if n == 0:
+        return np.zeros(0, dtype=np.float64), np.zeros(0, dtype=bool)
     width = end - start
     w = int(min(max(int(width.max()), 1), 24))
-    ch = gather(buf, start, w)
+    # right-aligned: the field's last character in the last column
+    ch = gather(buf, end - w, w)
     col = np.arange(w)[None, :]
-    active = col < width[:, None]
-    neg = (ch[:, 0] == 45) & (width > 1)
-    body = active & ~(neg[:, None] & (col == 0))
+    active = col >= (w - width)[:, None]
+    first = w - width  # column of the field's first character
+    neg = (ch[np.arange(n), np.clip(first, 0, w - 1)] == 45) & (width > 1)
+    body = active & ~(neg[:, None] & (col == first[:, None]))
     isdig = body & (ch >= 48) & (ch <= 57)
     isdot = body & (ch == 46)
     ndig = isdig.sum(axis=1)
     ndot = isdot.sum(axis=1)
     simple = (width >= 1) & (width <= w) & (ndot <= 1) & (ndig >= 1) & ((isdig | isdot) == body).all(axis=1)
-    simple &= ndig <= 15
-    dotpos = np.where(ndot == 1, np.argmax(isdot, axis=1), w)
-    frac = (isdig & (col > dotpos[:, None])).sum(axis=1)
-    mant = np.zeros(n, dtype=np.int64)
-    d = (ch.astype(np.int64) - 48) * isdig
-    for j in range(w):
-        mant = np.where(isdig[:, j], mant * 10 + d[:, j], mant)
-    val = mant.astype(np.float64) / _POW10[np.minimum(frac, 22)]
+    frac = np.where(ndot == 1, w - 1 - np.argmax(isdot, axis=1), 0)
+    group = np.where(ndot == 1, frac, -1)  # digits after the dot; -1: no dot
+    digits = np.where(isdig, ch - np.uint8(48), np.uint8(0)).astype(np.float64)
+    mant = np.zeros(n, dtype=np.float64)
+    # Digits times powers of ten, summed as float64: exact while the total stays below 2**53
+    # (every term and partial sum is then an exactly representable integer).
+    j = np.arange(w)
+    for g in np.unique(group[simple]) if simple.any() else ():
+        sel = simple & (group == g)
+        if g < 0:
+            expo = w - 1 - j
+        else:
+            dotcol = w - 1 - g
+            expo = np.where(j > dotcol, w - 1 - j, w - 2 - j)
+        weights = np.where(expo >= 0, 10.0 ** np.clip(expo, 0, 22), 0.0)
+        if g >= 0:
+            weights[w - 1 - g] = 0.0
+        if sel.all():
+            mant = digits @ weights
+        else:
+            rows = np.flatnonzero(sel)
+            mant[rows] = digits[rows] @ weights
+    simple &= mant < 2.0**53
+    val = mant / _POW10[np.minimum(frac, 22)]
     val = np.where(neg, -val, val)
     ok = simple.copy()
-    # The rare long or exotic field: Python's float() on just that field.
-    for i in np.flatnonzero(~simple & (width >= 1) & (width <= 64)):
+    # The rare long or exotic number: Python's float() on just that field.
+    slow = ~simple & (width >= 1) & (width <= 64) & (_FLOAT_CHARS[ch] | ~active).all(axis=1)
+    for i in np.flatnonzero(slow):
         text = bytes(buf[start[i] : end[i]])
         try:
             val[i] = float(text)

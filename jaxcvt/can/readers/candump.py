@@ -102,7 +102,7 @@ def _parse_block(
     s0, e0 = tok(0)
     safe0 = np.maximum(s0, 0)
     has_time = (count >= 1) & (buf[safe0] == 40) & (buf[np.maximum(e0 - 1, 0)] == 41) & (e0 - s0 >= 3)
-    t_val, t_ok = parse_decimal(buf, s0 + 1, np.maximum(e0 - 1, s0 + 1))
+    t_val, t_ok = parse_decimal(buf, s0 + 1, np.maximum(e0 - 1, s0 + 1), where=has_time)
     t_ok &= has_time
     o = has_time.astype(np.int64)  # token offset: 1 when the line starts with a timestamp
 
@@ -148,7 +148,7 @@ def _parse_block(
     pdata = np.where(is_fd_l, p + 2, p)
     first_data = buf[np.minimum(np.maximum(pdata, 0), buf.size - 1)]
     is_remote_l = is_l & ~is_fd_l & (pdata < ef) & ((first_data == 82) | (first_data == 114))
-    rdlc, rdlc_ok = parse_decimal(buf, pdata + 1, np.maximum(ef, pdata + 1))
+    rdlc, rdlc_ok = parse_decimal(buf, pdata + 1, np.maximum(ef, pdata + 1), where=is_remote_l)
     rdlc = np.where(ef > pdata + 1, rdlc, 0)
     rdlc_ok = (ef == pdata + 1) | (rdlc_ok & (rdlc == np.floor(rdlc)) & (rdlc >= 0) & (rdlc <= 15))
     nchar = ef - pdata
@@ -166,7 +166,7 @@ def _parse_block(
     is_rx = ~(is_l & (count == 4) & (c3 == ord("t")))
 
     # ---- default-text payload ----
-    blen, blen_ok = parse_decimal(buf, sb + 1, np.maximum(eb - 1, sb + 1))
+    blen, blen_ok = parse_decimal(buf, sb + 1, np.maximum(eb - 1, sb + 1), where=is_default)
     blen_ok &= (blen == np.floor(blen)) & (blen >= 0) & (blen <= 64)
     nbytes_d = np.where(blen_ok, blen, 0).astype(np.int64)
     first_tok = o + 3

@@ -11,6 +11,8 @@ normalisations, applied here to python-can's messages:
 * ``dlc``: python-can's ``Message.dlc`` of a CAN FD frame is its data length in bytes; the
   FrameTable keeps the DLC code (0-15) in ``dlc`` and the byte count in ``length``.
 * ``data``: bytes past a frame's length are zero in the FrameTable.
+* python-can CSV has no FD flag; a row with more than 8 data bytes is marked CAN FD (with its
+  DLC code) by the reader, and here.
 """
 
 from __future__ import annotations
@@ -25,6 +27,16 @@ from ..frames import FrameTable
 __all__ = ["from_messages", "python_can_frames"]
 
 _LEN_TO_DLC = {n: i for i, n in enumerate([0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64])}
+
+
+def _dlc_code(dlc: int, nbytes: int, is_fd: bool) -> int:
+    """python-can's ``dlc`` as a DLC code: an FD frame's is mostly its byte count (BLF, ASC, candump,
+    MF4), but TRC 2.x reports the code itself."""
+    if not is_fd or dlc <= 8:
+        return dlc
+    if dlc > 15 or (dlc == 12 and nbytes == 12):
+        return _LEN_TO_DLC.get(dlc, 255)
+    return dlc
 
 
 def from_messages(
@@ -48,8 +60,9 @@ def from_messages(
         cols["timestamp"][i] = m.timestamp  # type: ignore[attr-defined]
         cols["arbitration_id"][i] = m.arbitration_id  # type: ignore[attr-defined]
         cols["is_extended"][i] = m.is_extended_id  # type: ignore[attr-defined]
-        cols["is_fd"][i] = m.is_fd  # type: ignore[attr-defined]
-        cols["dlc"][i] = _LEN_TO_DLC.get(m.dlc, 255) if m.is_fd else m.dlc  # type: ignore[attr-defined]
+        is_fd = bool(m.is_fd) or (fmt == "csv" and len(payload) > 8)  # type: ignore[attr-defined]
+        cols["is_fd"][i] = is_fd
+        cols["dlc"][i] = _dlc_code(m.dlc, len(payload), is_fd)  # type: ignore[attr-defined]
         cols["length"][i] = len(payload)
         ch = m.channel  # type: ignore[attr-defined]
         if ch is None:

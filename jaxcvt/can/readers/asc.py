@@ -1,0 +1,298 @@
+"""ASC (Vector ASCII log), parsed with numpy over byte blocks.
+
+Header lines (``date``, ``base hex|dec``, ``internal events logged``, ``//`` comments) are read
+first; ``base`` decides whether identifiers, DLCs and data bytes are hex or decimal. Frame lines::
+
+     0.015991 1  18FEF100x       Rx   d 8 F3 FF FF FF FF FF FF FF  [Length = .. BitCount = ..]
+     0.016000 1  123             Tx   r 8                           remote frame
+     0.020000 2  ErrorFrame                                         error frame
+     0.030000 CANFD   1 Rx   2A26473x  [name]  1 0 d 12 01 02 ..    CAN FD (BRS, ESI, DLC, length)
+
+As python-can's ``ASCReader``: timestamps are the numbers as written (relative to the trigger
+block start; the ``date`` line goes into the report's notes), an identifier ending in ``x`` is
+extended, a classic frame's data are the first ``min(8, length(DLC))`` byte fields, an FD frame's
+data length is the decimal field after the DLC (0 = remote). Lines that start with a timestamp but
+are not CAN frames (statistics, J1939TP, status events) are counted as skipped; a line that neither
+is a known header/event line nor starts with a timestamp, or a frame line that does not parse, is
+bad. ``channel`` is the ASC's own 1-based number (python-can subtracts one).
+
+Differences from python-can, only on unusual lines: python-can drops the first line after a header
+that lacks ``internal events logged``; a remote frame's hex DLC ``a``-``f`` is read as such (python-can
+reads 0); a classic DLC 9-15 is kept as the code (python-can reports 12-64).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import BinaryIO
+
+import numpy as np
+from jaxtyping import Int64
+
+from ..frames import FrameTable
+from ._base import ReadContext
+from ._text import gather, iter_text_blocks, line_bounds, parse_decimal, parse_hex, tokenize
+
+__all__ = ["read_chunks"]
+
+_FD_LEN = np.array([0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64], dtype=np.int64)
+_LEN_OK = np.zeros(65, dtype=bool)
+_LEN_OK[_FD_LEN] = True
+_KNOWN_PREFIXES = (
+    b"//",
+    b"date",
+    b"base",
+    b"internal events logged",
+    b"no internal events logged",
+    b"begin triggerblock",
+    b"end triggerblock",
+)
+_MAX_TOKENS = 80
+
+
+def _lower(a: np.ndarray) -> np.ndarray:
+    return np.where((a >= 65) & (a <= 90), a | 0x20, a)
+
+
+def _tok_is(buf: np.ndarray, s: np.ndarray, e: np.ndarray, word: bytes, prefix: bool, ci: bool) -> np.ndarray:
+    w = len(word)
+    ch = gather(buf, np.maximum(s, 0), w, 0)
+    if ci:
+        ch = _lower(ch)
+        word = word.lower()
+    same = (ch == np.frombuffer(word, np.uint8)[None, :]).all(axis=1) & (s >= 0)
+    return same & ((e - s >= w) if prefix else (e - s == w))
+
+
+def _all_digits(buf: np.ndarray, s: np.ndarray, e: np.ndarray, width: int = 12) -> np.ndarray:
+    ch = gather(buf, np.maximum(s, 0), width, 0)
+    inside = np.arange(width)[None, :] < (e - s)[:, None]
+    dig = (ch >= 48) & (ch <= 57)
+    return (s >= 0) & (e > s) & (e - s <= width) & (dig | ~inside).all(axis=1)
+
+
+class _Header:
+    def __init__(self) -> None:
+        self.is_hex = True
+        self.date = ""
+
+
+def _read_header(stream: BinaryIO, ctx: ReadContext) -> tuple[_Header, bytes, int]:
+    """Header lines at the top; returns the header, the bytes after it, and the next line's number."""
+    hdr = _Header()
+    line_no = 1
+    pending = b""
+    while True:
+        raw = stream.readline()
+        if not raw:
+            return hdr, b"", line_no
+        text = raw.strip().lower()
+        if text.startswith(b"date"):
+            hdr.date = raw.strip()[4:].strip().decode("latin-1")
+            ctx.report.notes.append(f"ASC measurement date: {hdr.date}")
+        elif text.startswith(b"base"):
+            parts = text.split()
+            if len(parts) < 2 or parts[1] not in (b"hex", b"dec"):
+                raise ctx.error(
+                    f"line {line_no}", f"bad 'base' line {raw.strip()[:60]!r}; expected 'base hex' or 'base dec'"
+                )
+            hdr.is_hex = parts[1] == b"hex"
+        elif text.startswith(b"//") or text.endswith(b"internal events logged") or not text:
+            pass
+        else:
+            pending = raw
+            break
+        ctx.report.skipped += 1
+        line_no += 1
+    return hdr, pending, line_no
+
+
+def _parse_int_tokens(
+    buf: np.ndarray, s: np.ndarray, e: np.ndarray, is_hex: bool, max_width: int
+) -> tuple[np.ndarray, np.ndarray]:
+    if is_hex:
+        v, ok = parse_hex(buf, s, e, max_width)
+        return v.astype(np.int64), ok
+    v, ok = parse_decimal(buf, s, e)
+    ok &= (v == np.floor(v)) & (v >= 0) & (v < 2**40)
+    return np.where(ok, v, 0).astype(np.int64), ok
+
+
+def _parse_block(
+    buf: np.ndarray, first_line: int, hdr: _Header, ctx: ReadContext
+) -> tuple[FrameTable, Int64[np.ndarray, " n"]]:
+    starts, _ = line_bounds(buf)
+    n = starts.size
+    line_no = first_line + np.arange(n, dtype=np.int64)
+    ts_, te_, count = tokenize(buf, starts, _MAX_TOKENS)
+    ntk = ts_.shape[1]
+    rows = np.arange(n)
+
+    def tok(k: np.ndarray | int) -> tuple[np.ndarray, np.ndarray]:
+        kk = np.broadcast_to(np.asarray(k, dtype=np.int64), (n,))
+        absent = kk >= np.minimum(count, ntk)
+        kc = np.minimum(kk, ntk - 1)
+        return np.where(absent, -1, ts_[rows, kc]), np.where(absent, -1, te_[rows, kc])
+
+    blank = count == 0
+    s0, e0 = tok(0)
+    # a timestamp token: digits '.' digits (python-can's ASC_MESSAGE_REGEX)
+    w0 = e0 - s0
+    ch0 = gather(buf, np.maximum(s0, 0), 24, 0)
+    inside = np.arange(24)[None, :] < w0[:, None]
+    isdig = inside & (ch0 >= 48) & (ch0 <= 57)
+    isdot = inside & (ch0 == 46)
+    dotpos = np.argmax(isdot, axis=1)
+    is_time = (
+        (s0 >= 0) & (w0 <= 24) & (isdot.sum(axis=1) == 1) & ((isdig | isdot) == inside).all(axis=1)
+        & (dotpos > 0) & (dotpos < w0 - 1)
+    )
+    tval, tok_ok = parse_decimal(buf, np.maximum(s0, 0), np.maximum(e0, 0))
+    is_time &= tok_ok
+
+    # lines that are no frames: known header/event words, or a timestamp and something else
+    known = np.zeros(n, bool)
+    low = _lower(gather(buf, np.maximum(s0, 0), 26, 0))
+    for word in _KNOWN_PREFIXES:
+        w = np.frombuffer(word, np.uint8)
+        known |= (low[:, : w.size] == w[None, :]).all(axis=1)
+    s1, e1 = tok(1)
+    s2, e2 = tok(2)
+    s3, e3 = tok(3)
+    is_fd = is_time & _tok_is(buf, s1, e1, b"CANFD", prefix=False, ci=False)
+    chan_digits = is_time & _all_digits(buf, s1, e1)
+    is_err = chan_digits & _tok_is(buf, s2, e2, b"errorframe", prefix=True, ci=True)
+    dir3_rx = _tok_is(buf, s3, e3, b"Rx", prefix=True, ci=True)
+    dir3_tx = _tok_is(buf, s3, e3, b"Tx", prefix=True, ci=True)
+    is_classic = chan_digits & ~is_err & (s3 >= 0) & (dir3_rx | dir3_tx)
+    frame = is_fd | is_err | is_classic
+    skipped = ~blank & ~frame & (known | is_time)
+    bad_line = ~blank & ~frame & ~skipped
+    reason = np.full(n, "", dtype=object)
+    reason[bad_line] = "not an ASC frame, event or header line"
+    ok = frame.copy()
+
+    # ---- channel ----
+    chan_cl, ok_c1 = _parse_int_tokens(buf, s1, e1, False, 12)
+    s_fdch, e_fdch = s2, e2
+    chan_fd, ok_c2 = _parse_int_tokens(buf, s_fdch, e_fdch, False, 12)
+    ok_fd_ch = _all_digits(buf, s_fdch, e_fdch)
+    channel = np.where(is_fd, chan_fd, chan_cl)
+    bad = (is_fd & ~(ok_fd_ch & ok_c2)) | ((is_classic | is_err) & ~ok_c1) | (channel > 32767)
+    reason[ok & bad] = "bad channel"
+    ok &= ~bad
+
+    # ---- FD error frames: "CANFD ch dir ErrorFrame" ----
+    s4, e4 = tok(4)
+    fd_err = is_fd & _tok_is(buf, s4, e4, b"errorframe", prefix=True, ci=True)
+    is_error = is_err | fd_err
+
+    # ---- identifier ----
+    id_s = np.where(is_fd, s4, s2)
+    id_e = np.where(is_fd, e4, e2)
+    last = buf[np.maximum(id_e - 1, 0)]
+    ext = (last == ord("x")) | (last == ord("X"))
+    ident, id_ok = _parse_int_tokens(buf, np.maximum(id_s, 0), np.maximum(id_e - ext, 0), hdr.is_hex, 8)
+    id_ok &= np.where(ext, ident <= 0x1FFFFFFF, ident <= 0x7FF)
+    need_id = (is_classic | is_fd) & ~is_error
+    reason[ok & need_id & ~id_ok] = "bad identifier"
+    ok &= ~need_id | id_ok
+
+    # ---- direction ----
+    is_rx = _tok_is(buf, s3, e3, b"Rx", prefix=False, ci=False)
+    is_rx = np.where(is_error & ~is_fd, True, is_rx)
+
+    # ---- classic: "d|r DLC data.." ----
+    s4c = s4
+    remote_c = is_classic & (s4c >= 0) & ((buf[np.maximum(s4c, 0)] | 0x20) == ord("r"))
+    s5, e5 = tok(5)
+    dlc_c, dlc_c_ok = _parse_int_tokens(buf, np.maximum(s5, 0), np.maximum(e5, 0), hdr.is_hex, 2)
+    dlc_c_ok &= (s5 >= 0) & (dlc_c <= 15)
+    rem_no_dlc = remote_c & (s5 < 0)
+    dlc_c = np.where(rem_no_dlc, 0, dlc_c)
+    dlc_c_ok |= rem_no_dlc
+    nbytes_c = np.where(remote_c, 0, np.minimum(8, _FD_LEN[np.clip(dlc_c, 0, 15)]))
+    first_c = np.full(n, 6, np.int64)
+    bad = is_classic & (~dlc_c_ok | (s4c < 0) | (~remote_c & (count < first_c + nbytes_c)))
+    reason[ok & bad] = "impossible DLC or missing data bytes"
+    ok &= ~bad
+
+    # ---- FD: id [name] brs esi dlc length data.. ----
+    s5f, e5f = tok(5)
+    named = is_fd & ~fd_err & ~_all_digits(buf, s5f, e5f)
+    o = np.where(named, 6, 5)
+    sd, ed = tok(o + 2)
+    dlc_f, dlc_f_ok = _parse_int_tokens(buf, np.maximum(sd, 0), np.maximum(ed, 0), hdr.is_hex, 2)
+    sl, el = tok(o + 3)
+    len_f, len_f_ok = _parse_int_tokens(buf, np.maximum(sl, 0), np.maximum(el, 0), False, 3)
+    fd_frame = is_fd & ~fd_err
+    len_f_ok &= (len_f <= 64) & _LEN_OK[np.clip(len_f, 0, 64)]
+    dlc_f_ok &= dlc_f <= 15
+    first_f = o + 4
+    bad = fd_frame & (~dlc_f_ok | ~len_f_ok | (count < first_f + len_f))
+    reason[ok & bad] = "impossible DLC/data length or missing data bytes"
+    ok &= ~bad
+    remote_f = fd_frame & (len_f == 0)
+
+    # ---- data bytes (flattened over all byte fields of all frames) ----
+    is_remote = remote_c | remote_f
+    length = np.where(is_classic, nbytes_c, np.where(fd_frame, len_f, 0))
+    length = np.where(ok & ~is_error & ~is_remote, length, 0)
+    first = np.where(is_fd, first_f, first_c)
+    width = 64 if bool((fd_frame & ok).any()) else 8
+    data = np.zeros((n, width), np.uint8)
+    if length.any():
+        r = np.repeat(rows, length)
+        j = np.arange(r.size) - np.repeat(np.cumsum(length) - length, length)
+        k = first[r] + j
+        inside = k < ntk
+        kc = np.minimum(k, ntk - 1)
+        bs, be = ts_[r, kc], te_[r, kc]
+        val, vok = _parse_int_tokens(buf, bs, be, hdr.is_hex, 2)
+        vok &= inside & (val <= 255)
+        data[r, j] = np.where(vok, val, 0).astype(np.uint8)
+        bad_rows = np.zeros(n, bool)
+        bad_rows[r[~vok]] = True
+        reason[ok & bad_rows] = "a data byte is not a number 0-255"
+        ok &= ~bad_rows
+
+    bad_all = np.flatnonzero(~blank & ~skipped & ~ok)
+    if bad_all.size:
+        i = int(bad_all[0])
+        ctx.bad(f"line {int(line_no[i])}", str(reason[i]) or "bad frame line", count=bad_all.size)
+    ctx.report.skipped += int(skipped.sum() + blank.sum())
+    keep = ok
+    dlc = np.where(is_fd, dlc_f, dlc_c)
+    dlc = np.where(is_error, 0, dlc)
+    ident = np.where(is_error, 0, ident)
+    ext = np.where(is_error, True, ext)
+    table = FrameTable(
+        timestamp=tval[keep],
+        arbitration_id=ident[keep].astype(np.uint32),
+        is_extended=ext[keep],
+        dlc=dlc[keep].astype(np.uint8),
+        length=length[keep].astype(np.uint8),
+        data=data[keep],
+        channel=channel[keep].astype(np.int16),
+        is_error=is_error[keep],
+        is_remote=is_remote[keep],
+        is_fd=is_fd[keep],
+        is_rx=is_rx[keep],
+    )
+    return table, line_no[keep]
+
+
+def read_chunks(stream: BinaryIO, ctx: ReadContext) -> Iterator[tuple[FrameTable, Int64[np.ndarray, " n"]]]:
+    """Frame tables (and line numbers) of an ASC log."""
+    hdr, pending, line_no = _read_header(stream, ctx)
+    # iter_text_blocks numbers the lines after `pending` from 1; `pending` itself is line `line_no`
+    offset = line_no if pending else line_no - 1
+    first_block = True
+    for buf, first in iter_text_blocks(stream, ctx):
+        if first_block and pending:
+            yield _parse_block(np.concatenate([np.frombuffer(pending, np.uint8), buf]), line_no, hdr, ctx)
+        else:
+            yield _parse_block(buf, first + offset, hdr, ctx)
+        first_block = False
+    if first_block and pending:
+        yield _parse_block(np.frombuffer(pending, np.uint8), line_no, hdr, ctx)
