@@ -48,7 +48,7 @@ def _agg(edges, d: dict[str, np.ndarray]) -> Aggregate:  # type: ignore[no-untyp
 
 
 def _same(a: Aggregate, b: Aggregate) -> None:
-    for name in Aggregate._ARRAYS + ("sfc_extremes",):
+    for name in (*Aggregate._ARRAYS, "sfc_extremes"):
         x, y = getattr(a, name), getattr(b, name)
         assert x.dtype == np.int64 and y.dtype == np.int64
         assert x.tobytes() == y.tobytes(), name
@@ -79,7 +79,7 @@ def test_binning_matches_numpy_histogram(edges) -> None:  # type: ignore[no-unty
     a = _agg(edges, d)
     ok = d["valid"] & np.isfinite(d["F"])
     F, V = d["F"][ok], d["V"][ok]
-    inside = (F >= 0) & (F < edges.force[-1]) & (V >= 0) & (V < edges.speed[-1])
+    inside = (F >= 0) & (edges.force[-1] > F) & (V >= 0) & (edges.speed[-1] > V)
     ref, _, _ = np.histogram2d(F[inside], V[inside], bins=(edges.force, edges.speed))
     np.testing.assert_array_equal(a.force_speed_counts, ref.astype(np.int64))
 
