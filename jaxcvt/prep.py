@@ -64,6 +64,7 @@ __all__ = [
     "net_torque",
     "parasitic_power",
     "preprocess",
+    "read_gnss",
     "read_gnss_csv",
     "read_nmea",
     "slip",
@@ -1246,6 +1247,17 @@ def read_gnss_csv(path: str | Path, *, time_offset: float = 0.0, skip_bad: bool 
         source=src,
         bad_lines=bad,
     )
+
+
+def read_gnss(path: str | Path, *, time_offset: float = 0.0, skip_bad: bool = False) -> GnssTrack:
+    """Read a GNSS sidecar, NMEA 0183 if its first non-blank line starts with ``$``, else the speed CSV.
+
+    The one entry point for a CLI option such as ``--gnss FILE [--gnss-offset S]``.
+    """
+    _, text = _read_text(path)
+    first = next((ln.strip() for ln in text.splitlines() if ln.strip()), "")
+    reader = read_nmea if first.startswith("$") else read_gnss_csv
+    return reader(path, time_offset=time_offset, skip_bad=skip_bad)
 
 
 def _nmea_checksum_ok(sentence: str) -> bool:

@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from jaxcvt import units
 from jaxcvt.config import load_params
 from jaxcvt.errors import LogFormatError
-from jaxcvt.prep import GnssTrack, preprocess, read_gnss_csv, read_nmea
+from jaxcvt.prep import GnssTrack, preprocess, read_gnss, read_gnss_csv, read_nmea
 
 
 class Series:
@@ -155,6 +155,18 @@ def test_nmea_bad_lines_named(tmp_path, line, match):
         read_nmea(f)
     tr = read_nmea(f, skip_bad=True)
     assert tr.bad_lines == 1 and tr.time.size == 1
+
+
+def test_read_gnss_picks_the_format(tmp_path):
+    a = tmp_path / "track.log"
+    a.write_text("\n" + rmc("100000.00", "1.0") + "\n")
+    b = tmp_path / "track.txt"
+    b.write_text("time,speed_m_s\n5,1.0\n")
+    assert read_gnss(a).void_fixes == 0 and read_gnss(a).time.size == 1
+    np.testing.assert_allclose(read_gnss(b, time_offset=1.0).time, [6.0])
+    with pytest.raises(LogFormatError, match="line 2"):
+        b.write_text("time,speed_m_s\n5,x\n")
+        read_gnss(b)
 
 
 def test_nmea_empty(tmp_path):
