@@ -41,7 +41,7 @@ from jaxtyping import Float64, UInt8, UInt64
 
 from jaxcvt.can.dbc import DecodePlan, MessagePlan, SignalPlan, load_plan
 from jaxcvt.can.frames import FrameTable
-from jaxcvt.can.j1939 import PGN_BITS, pgn_array
+from jaxcvt.can.j1939 import PGN_BITS, PGN_TP_CM, PGN_TP_DT
 from jaxcvt.can.transport import TpLimits, TpMessage, TransportReassembler, TransportStats
 from jaxcvt.errors import CanDecodeError
 
@@ -72,6 +72,8 @@ _KEEP_PARAMETER_SPECIFIC = frozenset({2978})
 ENGINE_PGNS = frozenset({61444, 65247, 65251, 65266, 65262, 64740})
 #: PGNs whose default source is ``[can] transmission_source``: ETC1.
 TRANSMISSION_PGNS = frozenset({61442})
+_CODE_NONE = -1  # frame of no DBC message
+_CODE_TP = -2  # TP.CM / TP.DT frame
 # Relative slack of the DBC range check (scales such as 0.05 are not exact in binary).
 _RANGE_SLACK = 1e-9
 
@@ -124,7 +126,7 @@ class DecodeStats:
     frames_decoded: int = 0  # single frames of a DBC message
     messages: dict[tuple[int, int], int] = field(default_factory=dict)  # (pgn, sa) -> messages decoded
     tp_messages: dict[tuple[int, int], int] = field(default_factory=dict)  # of those, via transport protocol
-    pgns_seen: dict[tuple[int, int], int] = field(default_factory=dict)  # every (pgn, sa) on the bus
+    frames_other: int = 0  # 29-bit frames of PGNs the DBC does not hold (and not TP)
     samples: dict[tuple[int, int], int] = field(default_factory=dict)  # (spn, sa) -> samples
     nan_counts: dict[tuple[int, int], NanCounts] = field(default_factory=dict)  # (spn, sa) -> causes
     nan_counts_unnamed: dict[tuple[str, int], NanCounts] = field(default_factory=dict)  # signals without SPN
@@ -147,6 +149,7 @@ class DecodeStats:
             "frames_standard": self.frames_standard,
             "frames_error_or_remote": self.frames_error_or_remote,
             "frames_decoded": self.frames_decoded,
+            "frames_other": self.frames_other,
             "time_start": self.time_start,
             "time_end": self.time_end,
             "messages": {f"{pgn}/{sa}": n for (pgn, sa), n in sorted(self.messages.items())},
@@ -190,31 +193,6 @@ def extract_raw(
     return (acc >> np.uint64(msb - sig.length + 1)) & mask
 
 
-def _classify_j1939(raw: UInt64[np.ndarray, " n"], sig: SignalPlan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Masks (not available, error, reserved) of the J1939-71 rules for one field."""
-    n = sig.length
-    if sig.signed or n < 2:
-        z = np.zeros(raw.shape[0], dtype=bool)
-        return z, z, z
-    if n >= 8 and n % 8 == 0:
-        top = raw >> np.uint64(n - 8)
-        na = top == 0xFF
-        err = top == 0xFE
-        lo_reserved = 0xFC if sig.spn in _KEEP_PARAMETER_SPECIFIC else 0xFB
-        res = (top >= lo_reserved) & (top <= 0xFD)
-        return na, err, res
-    if n < 8:
-        all_ones = (1 << n) - 1
-        z = np.zeros(raw.shape[0], dtype=bool)
-        # A state field whose DBC names all-ones-minus-one as something else (SPN 899: 14 = "other")
-        # follows the DBC, not the generic error rule.
-        label = sig.choices.get(all_ones - 1)
-        err = z if label is not None and "error" not in label.lower() else raw == np.uint64(all_ones - 1)
-        return raw == np.uint64(all_ones), err, z
-    z = np.zeros(raw.shape[0], dtype=bool)  # 9-15, 17-23 ... bits: no J1939 rule; the DBC range applies
-    return z, z, z
-
-
 def _physical(raw: UInt64[np.ndarray, " n"], sig: SignalPlan) -> Float64[np.ndarray, " n"]:
     if sig.signed:
         signed = raw.astype(np.int64)
@@ -226,37 +204,97 @@ def _physical(raw: UInt64[np.ndarray, " n"], sig: SignalPlan) -> Float64[np.ndar
     return raw_f * sig.scale + sig.offset
 
 
+def _raw_limits(sig: SignalPlan) -> tuple[int, int]:
+    """Raw values outside [lo, hi] are outside the DBC's [minimum, maximum] (unsigned signals)."""
+    full = (1 << sig.length) - 1
+    lo, hi = sig.minimum, sig.maximum
+    if sig.signed or lo is None or hi is None or not lo < hi or sig.scale == 0:
+        return 0, full
+    slack = _RANGE_SLACK * max(abs(lo), abs(hi), abs(sig.scale))
+    a, b = (lo - sig.offset) / sig.scale, (hi - sig.offset) / sig.scale
+    a, b = min(a, b), max(a, b)
+    # raw r is in range iff lo - slack <= r*scale + offset <= hi + slack
+    tol = slack / abs(sig.scale)
+    r_lo = max(0, int(np.ceil(a - tol)))
+    r_hi = min(full, int(np.floor(b + tol)))
+    return r_lo, r_hi
+
+
 def _decode_signal(
     data: UInt8[np.ndarray, "n width"],
     length: np.ndarray,
     sig: SignalPlan,
     word: UInt64[np.ndarray, " n"] | None,
+    short: np.ndarray | None,
 ) -> tuple[Float64[np.ndarray, " n"], NanCounts]:
+    """Values (SI, NaN where missing) and why they are missing; ``short``: rows too short (or None)."""
     raw = extract_raw(data, sig, word)
-    na, err, res = _classify_j1939(raw, sig)
+    counts = NanCounts()
+    n = sig.length
+    invalid: np.ndarray | None = None
+    # J1939-71 not-available / error / reserved values (unsigned fields only)
+    if not sig.signed and n >= 8 and n % 8 == 0:
+        top = raw >> np.uint64(n - 8)
+        lo_reserved = 0xFC if sig.spn in _KEEP_PARAMETER_SPECIFIC else 0xFB
+        flagged = top >= np.uint64(lo_reserved)
+        if flagged.any():
+            if short is not None:
+                flagged &= ~short
+            t = top[flagged]
+            counts.not_available = int(np.count_nonzero(t == 0xFF))
+            counts.error = int(np.count_nonzero(t == 0xFE))
+            counts.reserved = int(t.size) - counts.not_available - counts.error
+            invalid = flagged
+    elif not sig.signed and 2 <= n < 8:
+        all_ones = (1 << n) - 1
+        # A state field whose DBC names all-ones-minus-one as something else (SPN 899: 14 = "other")
+        # follows the DBC, not the generic error rule.
+        label = sig.choices.get(all_ones - 1)
+        error_rule = label is None or "error" in label.lower()
+        flagged = raw >= np.uint64(all_ones - 1) if error_rule else raw == np.uint64(all_ones)
+        if flagged.any():
+            if short is not None:
+                flagged &= ~short
+            counts.not_available = int(np.count_nonzero(raw[flagged] == np.uint64(all_ones)))
+            counts.error = int(np.count_nonzero(flagged)) - counts.not_available
+            invalid = flagged
+    # outside the DBC's [minimum, maximum]
+    r_lo, r_hi = _raw_limits(sig)
+    if r_lo > 0 or r_hi < (1 << n) - 1:
+        outside = (raw < np.uint64(r_lo)) | (raw > np.uint64(r_hi))
+        if sig.spn in _KEEP_PARAMETER_SPECIFIC and n == 8:
+            outside &= raw != 0xFB  # the indication lies outside the physical range by design
+        if invalid is not None:
+            outside &= ~invalid
+        if short is not None:
+            outside &= ~short
+        if outside.any():
+            counts.out_of_range = int(np.count_nonzero(outside))
+            invalid = outside if invalid is None else invalid | outside
     phys = _physical(raw, sig)
-    bad = na | err | res
-    out_of_range = np.zeros_like(bad)
     lo, hi = sig.minimum, sig.maximum
-    if lo is not None and hi is not None and lo < hi:
+    if sig.signed and lo is not None and hi is not None and lo < hi:  # signed: checked on physical values
         slack = _RANGE_SLACK * max(abs(lo), abs(hi), abs(sig.scale))
-        out_of_range = ~bad & ((phys < lo - slack) | (phys > hi + slack))
-        if sig.spn in _KEEP_PARAMETER_SPECIFIC and sig.length == 8:
-            out_of_range &= raw != 0xFB  # the indication lies outside the physical range by design
-    short = length < sig.bytes_needed
-    # A short frame's padding is not data: it wins over every other cause.
-    na, err, res, out_of_range = na & ~short, err & ~short, res & ~short, out_of_range & ~short
-    invalid = bad | out_of_range | short
+        outside = (phys < lo - slack) | (phys > hi + slack)
+        if short is not None:
+            outside &= ~short
+        if outside.any():
+            counts.out_of_range = int(np.count_nonzero(outside))
+            invalid = outside if invalid is None else invalid | outside
+    if short is not None:
+        counts.short = int(np.count_nonzero(short))
+        invalid = short if invalid is None else invalid | short
     value = np.asarray(sig.to_si(phys), dtype=np.float64)
-    value[invalid] = np.nan
-    counts = NanCounts(
-        not_available=int(na.sum()),
-        error=int(err.sum()),
-        reserved=int(res.sum()),
-        out_of_range=int(out_of_range.sum()),
-        short=int(short.sum()),
-    )
+    if invalid is not None:
+        value[invalid] = np.nan
     return value, counts
+
+
+def _words(data: UInt8[np.ndarray, "n width"]) -> UInt64[np.ndarray, " n"] | None:
+    """Each row's 8 bytes as one little-endian uint64 (None unless the payload is exactly 8 wide)."""
+    if data.shape[1] != 8:
+        return None
+    return np.ascontiguousarray(data).view("<u8").reshape(-1)
 
 
 @dataclass
@@ -269,8 +307,8 @@ class _Accumulator:
     nan: NanCounts = field(default_factory=NanCounts)
 
     def series(self) -> SignalSeries:
-        t = np.concatenate(self.times) if self.times else np.zeros(0)
-        v = np.concatenate(self.values) if self.values else np.zeros(0)
+        t = self.times[0] if len(self.times) == 1 else np.concatenate(self.times) if self.times else np.zeros(0)
+        v = self.values[0] if len(self.values) == 1 else np.concatenate(self.values) if self.values else np.zeros(0)
         if t.size > 1 and np.any(np.diff(t) < 0):  # TP messages merged with single frames
             order = np.argsort(t, kind="stable")
             t, v = t[order], v[order]
@@ -363,10 +401,7 @@ class DecodedLog:
             tp = st.tp_messages.get((pgn, sa), 0)
             via = f" ({tp} by transport protocol)" if tp else ""
             lines.append(f"decode:   {names.get(pgn, '?'):<6} PGN {pgn:>6} SA {sa:>3}: {n} messages{via}")
-        other = {k: n for k, n in st.pgns_seen.items() if k[0] not in names}
-        lines.append(
-            f"decode: {len(other)} other (PGN, source) pairs on the bus, {sum(other.values())} frames, not in the DBC"
-        )
+        lines.append(f"decode: {st.frames_other} frames of PGNs the DBC does not hold")
         tp = st.tp
         lines.append(
             f"decode: transport: {tp.completed} completed (BAM {tp.completed_bam}, RTS/CTS {tp.completed_rts}), "
@@ -439,9 +474,11 @@ class Decoder:
             limits = TpLimits(max_sessions=can_config.tp_max_sessions, max_open_bytes=can_config.tp_max_open_bytes)
         ext = [m for m in self.plan.messages if m.is_extended]
         self._messages = ext
-        self._lut = np.full(1 << PGN_BITS, -1, dtype=np.int32)
-        for i, m in enumerate(ext):
-            self._lut[m.pgn] = i
+        # Index: identifier bits 8-25 (EDP, DP, PF, PS). PDU1 PGNs fill all 256 PS (destination) slots.
+        self._lut = np.full(1 << PGN_BITS, _CODE_NONE, dtype=np.int32)
+        for code, pgn in [(_CODE_TP, PGN_TP_CM), (_CODE_TP, PGN_TP_DT), *((i, m.pgn) for i, m in enumerate(ext))]:
+            pdu1 = ((pgn >> 8) & 0xFF) < 240
+            self._lut[pgn : pgn + 256 if pdu1 else pgn + 1] = code
         self._key_dtype = np.uint16 if len(ext) < 255 else np.int64
         unsupported = list(self.plan.unsupported)
         unsupported += [
@@ -459,8 +496,13 @@ class Decoder:
 
     # ---------------------------------------------------------------- batches
 
-    def feed(self, frames: FrameTable) -> dict[tuple[int, int], tuple[np.ndarray, np.ndarray]]:
-        """Decode one batch; returns this batch's new samples ``{(spn, sa): (time, value)}``."""
+    def feed(
+        self, frames: FrameTable, *, return_new: bool = True
+    ) -> dict[tuple[int, int], tuple[np.ndarray, np.ndarray]]:
+        """Decode one batch; returns this batch's new samples ``{(spn, sa): (time, value)}``.
+
+        ``return_new=False`` skips assembling that dict (whole-log decoding only needs ``finish``).
+        """
         if self._finished:
             raise CanDecodeError("Decoder.feed after finish(): start a new Decoder")
         n = len(frames)
@@ -471,47 +513,54 @@ class Decoder:
         if not np.isfinite(st.time_start):
             st.time_start = float(frames.timestamp[0])
         st.time_end = float(frames.timestamp[-1])
-        flags_bad = frames.is_error | frames.is_remote
-        usable = frames.is_extended & ~flags_bad
-        st.frames_error_or_remote += int(flags_bad.sum())
-        st.frames_standard += int((~frames.is_extended & ~flags_bad).sum())
         ids = frames.arbitration_id
-        pgn = pgn_array(ids)
-        self._count_seen(pgn[usable], ids[usable])
-        new: dict[tuple[int, int], tuple[list[np.ndarray], list[np.ndarray]]] = {}
+        # One gather classifies every frame: DBC message index, TP, or nothing (PDU1 PGNs are
+        # entered for all 256 destination bytes, so no PDU1/PDU2 branch is needed here).
+        idx18 = (ids >> 8) & np.uint32(0x3FFFF)
+        code = self._lut[idx18]
+        bad = ~frames.is_extended
+        if frames.is_error.any() or frames.is_remote.any():
+            flagged = frames.is_error | frames.is_remote
+            st.frames_error_or_remote += int(np.count_nonzero(flagged))
+            st.frames_standard += int(np.count_nonzero(bad & ~flagged))
+            bad |= flagged
+        else:
+            st.frames_standard += int(np.count_nonzero(bad))
+        n_bad = int(np.count_nonzero(bad))
+        if n_bad:
+            code[bad] = _CODE_NONE
+        new: dict[tuple[int, int], tuple[list[np.ndarray], list[np.ndarray]]] | None = {} if return_new else None
 
-        midx = self._lut[pgn]
-        midx[~usable] = -1
-        sel = np.flatnonzero(midx >= 0)
+        sel = np.flatnonzero(code >= 0)
         if sel.size:
-            key = (midx[sel] * 256 + (ids[sel] & 0xFF)).astype(self._key_dtype)
-            order = np.argsort(key, kind="stable")  # radix sort for uint16 keys
+            key = (code[sel].astype(self._key_dtype) << 8) | (ids[sel] & 0xFF).astype(self._key_dtype)
+            order = np.argsort(key, kind="stable")  # a radix sort for uint16 keys; keeps time order
             rows = sel[order]
             skey = key[order]
             cuts = np.flatnonzero(skey[1:] != skey[:-1]) + 1
-            starts = np.concatenate(([0], cuts))
-            ends = np.concatenate((cuts, [rows.size]))
+            starts = np.concatenate(([0], cuts)).tolist()
+            ends = np.concatenate((cuts, [rows.size])).tolist()
             st.frames_decoded += int(rows.size)
-            for a, b in zip(starts.tolist(), ends.tolist(), strict=True):
+            # Gathering 8-byte rows as one uint64 each is far cheaper than 2-D fancy indexing.
+            words = _words(frames.data)
+            for a, b in zip(starts, ends, strict=True):
                 k = int(skey[a])
-                m, sa = k // 256, k % 256
                 r = rows[a:b]
-                self._decode_group(m, sa, frames.timestamp[r], frames.data[r], frames.length[r], new, tp=False)
+                data = words[r].view(np.uint8).reshape(-1, 8) if words is not None else frames.data[r]
+                self._decode_group(k >> 8, k & 0xFF, frames.timestamp[r], data, frames.length[r], new)
 
-        tp_msgs = self.tp.feed_frames(frames)
-        if tp_msgs:
-            self._decode_tp(tp_msgs, new)
+        tp_rows = np.flatnonzero(code == _CODE_TP)
+        st.frames_other += n - n_bad - int(sel.size) - int(tp_rows.size)
+        if tp_rows.size:
+            data = frames.data[tp_rows, :8]
+            if data.shape[1] < 8:
+                data = np.pad(data, ((0, 0), (0, 8 - data.shape[1])))
+            tp_msgs = self.tp.feed(frames.timestamp[tp_rows], ids[tp_rows], data, frames.length[tp_rows])
+            if tp_msgs:
+                self._decode_tp(tp_msgs, new)
+        if new is None:
+            return {}
         return {k: (np.concatenate(t), np.concatenate(v)) for k, (t, v) in new.items()}
-
-    def _count_seen(self, pgn: np.ndarray, ids: np.ndarray) -> None:
-        if pgn.size == 0:
-            return
-        key = (pgn.astype(np.int64) << 8) | (ids & 0xFF).astype(np.int64)
-        uniq, counts = np.unique(key, return_counts=True)
-        seen = self.stats.pgns_seen
-        for k, c in zip(uniq.tolist(), counts.tolist(), strict=True):
-            kk = (k >> 8, k & 0xFF)
-            seen[kk] = seen.get(kk, 0) + c
 
     def _decode_group(
         self,
@@ -520,9 +569,9 @@ class Decoder:
         time: np.ndarray,
         data: np.ndarray,
         length: np.ndarray,
-        new: dict[tuple[int, int], tuple[list[np.ndarray], list[np.ndarray]]],
+        new: dict[tuple[int, int], tuple[list[np.ndarray], list[np.ndarray]]] | None,
         *,
-        tp: bool,
+        tp: bool = False,
     ) -> None:
         msg = self._messages[m]
         st = self.stats
@@ -536,21 +585,26 @@ class Decoder:
         word = None
         if data.shape[1] >= 8:
             word = np.ascontiguousarray(data[:, :8]).view("<u8").reshape(-1)
+        min_length = int(length.min())
+        short_by_need: dict[int, np.ndarray | None] = {}
         for j, sig in enumerate(msg.signals):
-            value, counts = _decode_signal(data, length, sig, word)
+            k = sig.bytes_needed
+            if k not in short_by_need:
+                short_by_need[k] = (length < k) if min_length < k else None
+            value, counts = _decode_signal(data, length, sig, word, short_by_need[k])
             acc = self._acc.get((m, j, sa))
             if acc is None:
                 acc = self._acc[(m, j, sa)] = _Accumulator(msg, sig, sa)
             acc.times.append(time)
             acc.values.append(value)
             acc.nan.add(counts)
-            if sig.spn is not None:
+            if new is not None and sig.spn is not None:
                 slot = new.setdefault((sig.spn, sa), ([], []))
                 slot[0].append(time)
                 slot[1].append(value)
 
     def _decode_tp(
-        self, msgs: list[TpMessage], new: dict[tuple[int, int], tuple[list[np.ndarray], list[np.ndarray]]]
+        self, msgs: list[TpMessage], new: dict[tuple[int, int], tuple[list[np.ndarray], list[np.ndarray]]] | None
     ) -> None:
         groups: dict[tuple[int, int], list[TpMessage]] = {}
         for msg in msgs:
@@ -593,7 +647,7 @@ def decode_frames(
     """Decode a frame table, or an iterable of tables (chunks of one log, in time order)."""
     decoder = Decoder(dbc, can_config)
     for chunk in [frames] if isinstance(frames, FrameTable) else frames:
-        decoder.feed(chunk)
+        decoder.feed(chunk, return_new=False)
     return decoder.finish()
 
 
@@ -613,5 +667,5 @@ def decode_log(
     can_config = params.can if params is not None else None
     decoder = Decoder(dbc, can_config)
     for chunk in iter_log(path, fmt=fmt, skip_bad=skip_bad, chunk_frames=chunk_frames, report=report):
-        decoder.feed(chunk)
+        decoder.feed(chunk, return_new=False)
     return decoder.finish()
