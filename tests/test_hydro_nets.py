@@ -99,3 +99,17 @@ def test_sweep_is_resumable(tmp_path: Path, params: Params) -> None:
     on_disk = json.loads(path.read_text())
     assert [r["hidden"] for r in on_disk["eta_vol_u2"]] == [2, 3, 4]
     assert on_disk["eta_vol_u2"][1] == first[1]  # the earlier record was kept, not refitted
+
+
+def test_write_figures_png_and_pdf(tmp_path: Path, maps: HydroMaps) -> None:
+    from jaxcvt.hydro.figures import write_figures
+    from jaxcvt.hydro.maps import write_maps
+
+    path = write_maps(maps, tmp_path / "maps.h5")
+    files = write_figures(path, tmp_path / "figs", max_points=2000)
+    stems = {f.stem for f in files}
+    assert stems == {"fig_a1_eta_vol_u1", *(f"fig_a2_{n}" for n in NET_NAMES)}
+    for f in files:
+        head = f.read_bytes()[:8]
+        assert head.startswith(b"\x89PNG") if f.suffix == ".png" else head.startswith(b"%PDF")
+    assert not any(p.name.startswith(".") for p in (tmp_path / "figs").iterdir())  # no temporary files left
