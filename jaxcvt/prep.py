@@ -891,6 +891,9 @@ class CausalPreprocessor:
         self.report.late_samples = self._late
         self.report.input_samples = {n: st.n_in for n, st in self._states.items()}
         self.report.input_nan = {n: st.n_nan for n, st in self._states.items()}
+        for n, st in self._states.items():
+            if st.n_in and st.key is not None and n not in self.report.sources:
+                self.report.sources[n] = "GNSS sidecar" if st.key == GNSS_SOURCE else f"SPN {st.key[0]} SA {st.key[1]}"
         return df
 
     def _resample(self, st: _State, ts: np.ndarray, vs: np.ndarray, t: np.ndarray) -> np.ndarray:

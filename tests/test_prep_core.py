@@ -281,6 +281,7 @@ def test_streamed_batches_equal_the_offline_causal_run(params, lag):
             np.testing.assert_array_equal(a, b, err_msg=c)
     assert cp.report.samples == rep_off.samples and cp.report.segments == rep_off.segments == 2
     assert cp.report.late_samples == 0
+    assert cp.report.sources["omega_pin"] == "SPN 191 SA 3" and cp.report.sources["V_th"] == "SPN 84 SA 0"
 
 
 def test_causal_linear_interpolation_of_the_past():
