@@ -213,9 +213,7 @@ def iter_log(
     yield from _rechunk(_check_time(ctx, _chunks(ctx, p)), chunk_frames, rep)
 
 
-def _check_time(
-    ctx: ReadContext, chunks: Iterator[tuple[FrameTable, Int64[np.ndarray, " n"]]]
-) -> Iterator[FrameTable]:
+def _check_time(ctx: ReadContext, chunks: Iterator[tuple[FrameTable, Int64[np.ndarray, " n"]]]) -> Iterator[FrameTable]:
     """Leave out (skip_bad) or raise on frames whose time runs backwards."""
     running_max = -np.inf
     rep = ctx.report
@@ -234,9 +232,7 @@ def _check_time(
                 raise ctx.error(_where(ctx, int(loc[i])), what)
             rep.backwards_time += idx.size
             for j in idx[: max(0, MAX_LOCATIONS - len(rep.backwards_locations))]:
-                rep.backwards_locations.append(
-                    f"{_where(ctx, int(loc[j]))}: {ts[j]!r} s after {prev[j]!r} s"
-                )
+                rep.backwards_locations.append(f"{_where(ctx, int(loc[j]))}: {ts[j]!r} s after {prev[j]!r} s")
             table = table.take(~back)
         yield table
 

@@ -144,8 +144,12 @@ def _parse_block(
     isdot = inside & (ch0 == 46)
     dotpos = np.argmax(isdot, axis=1)
     is_time = (
-        (s0 >= 0) & (w0 <= 24) & (isdot.sum(axis=1) == 1) & ((isdig | isdot) == inside).all(axis=1)
-        & (dotpos > 0) & (dotpos < w0 - 1)
+        (s0 >= 0)
+        & (w0 <= 24)
+        & (isdot.sum(axis=1) == 1)
+        & ((isdig | isdot) == inside).all(axis=1)
+        & (dotpos > 0)
+        & (dotpos < w0 - 1)
     )
     tval, tok_ok = parse_decimal(buf, np.maximum(s0, 0), np.maximum(e0, 0))
     is_time &= tok_ok

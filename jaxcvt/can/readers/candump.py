@@ -118,8 +118,10 @@ def _parse_block(
     sb, eb = tok_at(o + 2)  # default text "[n]"
     hashes = np.flatnonzero(buf == 35)
     hidx = np.searchsorted(hashes, np.maximum(sf, 0))
-    hpos = np.where(hidx < hashes.size, hashes[np.minimum(hidx, max(hashes.size - 1, 0))], -1) if hashes.size else (
-        np.full(n, -1, np.int64)
+    hpos = (
+        np.where(hidx < hashes.size, hashes[np.minimum(hidx, max(hashes.size - 1, 0))], -1)
+        if hashes.size
+        else (np.full(n, -1, np.int64))
     )
     is_l = has_time & (count >= 3) & (count <= 4) & (sf >= 0) & (hpos > sf) & (hpos < ef)
     is_default = ~is_l & (sb >= 0) & (buf[np.maximum(sb, 0)] == 91) & (buf[np.maximum(eb - 1, 0)] == 93)
@@ -171,9 +173,12 @@ def _parse_block(
     nbytes_d = np.where(blen_ok, blen, 0).astype(np.int64)
     first_tok = o + 3
     sr, er = tok_at(first_tok)
-    is_remote_d = is_default & (sr >= 0) & (er - sr == 6) & (gather(buf, np.maximum(sr, 0), 6, 0) == np.frombuffer(
-        b"remote", np.uint8
-    )).all(axis=1)
+    is_remote_d = (
+        is_default
+        & (sr >= 0)
+        & (er - sr == 6)
+        & (gather(buf, np.maximum(sr, 0), 6, 0) == np.frombuffer(b"remote", np.uint8)).all(axis=1)
+    )
     # candump prints an FD length with two digits ("[08]", "[12]"), a classic one with one ("[8]")
     fd_d = is_default & ((nbytes_d > 8) | (eb - sb == 4))
     d_ok = blen_ok & (_LEN_TO_DLC[np.clip(nbytes_d, 0, 64)] >= 0)

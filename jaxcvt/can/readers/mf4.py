@@ -228,9 +228,7 @@ def read_chunks(path: Path, ctx: ReadContext) -> Iterator[tuple[FrameTable, Int6
                 ctx.report.notes.append("no CAN bus-logging channel group with records")
             start = float(mdf.header.start_time.timestamp())
             ctx.report.skipped += sum(
-                int(g.channel_group.cycles_nr)
-                for i, g in enumerate(mdf.groups)
-                if i not in {gi for gi, _, _ in groups}
+                int(g.channel_group.cycles_nr) for i, g in enumerate(mdf.groups) if i not in {gi for gi, _, _ in groups}
             )
             streams = [_group_chunks(mdf, gi, kind, n, start, ctx) for gi, kind, n in groups]
             yield from _merge(streams)

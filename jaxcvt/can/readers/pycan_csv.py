@@ -91,8 +91,9 @@ def _parse_block(buf: np.ndarray, first_line: int, ctx: ReadContext) -> tuple[Fr
     data, nbytes, ok_b = _base64(buf, np.maximum(fs[:, 6], 0), np.maximum(fe[:, 6], 0))
     dlc = np.where(ok_d, dlc_f, 0).astype(np.int64)
     fd = nbytes > 8
-    ok_len = np.where(fd, _LEN_TO_DLC[np.clip(nbytes, 0, 64)] >= 0, dlc <= 15) & (remote | (nbytes <= np.maximum(
-        dlc, 8 * ~fd)))
+    ok_len = np.where(fd, _LEN_TO_DLC[np.clip(nbytes, 0, 64)] >= 0, dlc <= 15) & (
+        remote | (nbytes <= np.maximum(dlc, 8 * ~fd))
+    )
     for good, why in (
         (ok_t, "bad timestamp"),
         (ok_i, "bad identifier"),

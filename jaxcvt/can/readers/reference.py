@@ -49,11 +49,21 @@ def from_messages(
     n = len(rows)
     width = 64 if any(len(m.data) > 8 for m in rows) else 8  # type: ignore[attr-defined]
     data = np.zeros((n, width), np.uint8)
-    cols = {k: np.zeros(n, dtype=t) for k, t in (
-        ("timestamp", np.float64), ("arbitration_id", np.uint32), ("is_extended", bool), ("dlc", np.uint8),
-        ("length", np.uint8), ("channel", np.int16), ("is_error", bool), ("is_remote", bool), ("is_fd", bool),
-        ("is_rx", bool),
-    )}
+    cols = {
+        k: np.zeros(n, dtype=t)
+        for k, t in (
+            ("timestamp", np.float64),
+            ("arbitration_id", np.uint32),
+            ("is_extended", bool),
+            ("dlc", np.uint8),
+            ("length", np.uint8),
+            ("channel", np.int16),
+            ("is_error", bool),
+            ("is_remote", bool),
+            ("is_fd", bool),
+            ("is_rx", bool),
+        )
+    }
     for i, m in enumerate(rows):
         payload = bytes(m.data or b"")  # type: ignore[attr-defined]
         data[i, : len(payload)] = np.frombuffer(payload, np.uint8)
@@ -88,3 +98,67 @@ def python_can_frames(
         return from_messages(reader, fmt=fmt, channel_names=channel_names)
     finally:
         reader.stop()
+
+
+def random_messages(
+    n: int, *, seed: int = 0, fd: bool = True, remote: bool = True, errors: bool = True, channels: int = 2
+) -> list[object]:
+    """``n`` random python-can messages in time order (for round trips and the readers benchmark).
+
+    Classic frames of 0-8 bytes with 11- and 29-bit identifiers, and, where asked, CAN FD frames of
+    every FD length, remote frames and error frames; channels 0..channels-1; some transmitted.
+    """
+    import can
+
+    rng = np.random.default_rng(seed)
+    ts = 1.7e9 + np.cumsum(rng.exponential(0.0005, n))
+    out: list[object] = []
+    fd_lengths = np.array([0, 1, 8, 12, 16, 20, 24, 32, 48, 64])
+    for i in range(n):
+        ext = bool(rng.random() < 0.7)
+        aid = int(rng.integers(0, 1 << 29)) if ext else int(rng.integers(0, 0x800))
+        chan = int(rng.integers(0, channels))
+        rx = bool(rng.random() < 0.8)
+        r = rng.random()
+        t = float(ts[i])
+        if errors and r < 0.01:
+            out.append(can.Message(timestamp=t, is_error_frame=True, channel=chan, arbitration_id=0, dlc=0))
+        elif remote and r < 0.03:
+            out.append(
+                can.Message(
+                    timestamp=t,
+                    arbitration_id=aid,
+                    is_extended_id=ext,
+                    is_remote_frame=True,
+                    dlc=int(rng.integers(0, 9)),
+                    channel=chan,
+                    is_rx=rx,
+                )
+            )
+        elif fd and r < 0.2:
+            size = int(rng.choice(fd_lengths))
+            out.append(
+                can.Message(
+                    timestamp=t,
+                    arbitration_id=aid,
+                    is_extended_id=ext,
+                    is_fd=True,
+                    bitrate_switch=bool(rng.random() < 0.5),
+                    data=rng.integers(0, 256, size, dtype=np.uint8).tobytes(),
+                    channel=chan,
+                    is_rx=rx,
+                )
+            )
+        else:
+            size = int(rng.integers(0, 9))
+            out.append(
+                can.Message(
+                    timestamp=t,
+                    arbitration_id=aid,
+                    is_extended_id=ext,
+                    data=rng.integers(0, 256, size, dtype=np.uint8).tobytes(),
+                    channel=chan,
+                    is_rx=rx,
+                )
+            )
+    return out
