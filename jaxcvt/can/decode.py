@@ -220,6 +220,19 @@ def _raw_limits(sig: SignalPlan) -> tuple[int, int]:
     return r_lo, r_hi
 
 
+def _largest_unflagged_raw(sig: SignalPlan) -> int:
+    """The largest raw value the J1939 rules leave valid (the range check is redundant above it)."""
+    n = sig.length
+    if sig.signed:
+        return (1 << n) - 1
+    if n >= 8 and n % 8 == 0:
+        top = 0xFB if sig.spn in _KEEP_PARAMETER_SPECIFIC else 0xFA
+        return ((top + 1) << (n - 8)) - 1
+    if 2 <= n < 8:
+        return (1 << n) - 3
+    return (1 << n) - 1
+
+
 def _decode_signal(
     data: UInt8[np.ndarray, "n width"],
     length: np.ndarray,
@@ -260,7 +273,7 @@ def _decode_signal(
             invalid = flagged
     # outside the DBC's [minimum, maximum]
     r_lo, r_hi = _raw_limits(sig)
-    if r_lo > 0 or r_hi < (1 << n) - 1:
+    if r_lo > 0 or r_hi < _largest_unflagged_raw(sig):
         outside = (raw < np.uint64(r_lo)) | (raw > np.uint64(r_hi))
         if sig.spn in _KEEP_PARAMETER_SPECIFIC and n == 8:
             outside &= raw != 0xFB  # the indication lies outside the physical range by design
