@@ -303,6 +303,8 @@ def build_frames(
         msg = db.get_message_by_name(plan.name)
         phase_max = 1.0 if plan.period > 1.0 else plan.period
         t = _times(rng, plan.period, duration, jitter, phase_max)
+        if plan.name == "EEC1":  # the first frame of every log is EEC1 at t = 0 exactly (time zero of ASC readers)
+            t = t - t[0] if t.size else t
         i = np.minimum((t * _FS).astype(np.int64), n - 1)
         vals = _signal_values(plan.name, truth, wft, i, t, extra)
         ts.append(t)
@@ -359,6 +361,22 @@ def _messages(frames: FrameTable, start: float) -> Iterator:
         )
 
 
+def _fix_asc_date(path: Path, start: float) -> None:
+    """python-can's ASCWriter dates the header with the wall clock; readers take it as time zero: use ``start``."""
+    from datetime import datetime
+
+    import can
+
+    with open(path, "r+b") as f:
+        first = f.readline()
+        fmt = can.ASCWriter.FORMAT_DATE.format("000")
+        new = f"date {datetime.fromtimestamp(start).strftime(fmt)}\n".encode()
+        if not first.startswith(b"date ") or len(new) != len(first):
+            raise JaxcvtError(f"{path}: unexpected ASC header {first!r}; cannot date it")
+        f.seek(0)
+        f.write(new)
+
+
 def write_log(frames: FrameTable, path: str | Path, fmt: str, *, start: float = LOG_START) -> Path:
     """Write ``frames`` (timestamps relative) to ``path`` in ``fmt`` (``FORMATS``), atomically."""
     import can
@@ -380,6 +398,8 @@ def write_log(frames: FrameTable, path: str | Path, fmt: str, *, start: float = 
                 writer.on_message_received(msg)
         finally:
             writer.stop()
+        if fmt == "asc":
+            _fix_asc_date(tmp, start)
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
