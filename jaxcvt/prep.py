@@ -153,8 +153,6 @@ _SPN_V_VDS = 517
 _SPN_TRANSFER_CASE = 2796
 _SPN_PTO = 3948
 
-#: One knot in km/h (exact by definition). TODO(units.py owner): move into jaxcvt/units.py.
-_KNOT_KMH = 1.852
 
 Kind = Literal["continuous", "discrete", "held"]
 
@@ -1329,7 +1327,7 @@ def read_nmea(path: str | Path, *, time_offset: float = 0.0, skip_bad: bool = Fa
                 sec = float(hms[4:])
                 stamp = _dt.datetime(year, month, day, int(hms[0:2]), int(hms[2:4]), tzinfo=_dt.UTC).timestamp()
                 t = stamp + sec
-                v = units.kmh_to_m_s(float(knots) * _KNOT_KMH) if knots.strip() else math.nan
+                v = units.knot_to_m_s(float(knots)) if knots.strip() else math.nan
                 if not (math.isnan(v) or (math.isfinite(v) and v >= 0)):
                     raise ValueError(f"RMC speed {knots!r} is not a speed >= 0")
                 if times and t < times[-1]:

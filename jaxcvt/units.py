@@ -23,6 +23,7 @@ __all__ = [
     "from_unit",
     "k_to_degc",
     "kmh_to_m_s",
+    "knot_to_m_s",
     "lph_to_m3_s",
     "m3_s_to_lph",
     "m_s_to_kmh",
@@ -41,6 +42,7 @@ LPH_TO_M3_S = 1.0e-3 / 3600.0
 KELVIN_OFFSET = 273.15
 KN_TO_N = 1.0e3
 KW_TO_W = 1.0e3
+KNOT_TO_M_S = 1852.0 / 3600.0  # international knot (NMEA speed over ground)
 
 
 def rpm_to_rad_s(x: Any) -> Any:
@@ -75,6 +77,10 @@ def m3_s_to_lph(x: Any) -> Any:
     return x / LPH_TO_M3_S
 
 
+def knot_to_m_s(x: Any) -> Any:
+    return x * KNOT_TO_M_S
+
+
 def degc_to_k(x: Any) -> Any:
     return x + KELVIN_OFFSET
 
@@ -99,6 +105,7 @@ _CONVERSIONS: dict[str, tuple[Callable[[Any], Any], Callable[[Any], Any]]] = {
     "kN": (lambda x: x * KN_TO_N, lambda x: x / KN_TO_N),
     "kW": (lambda x: x * KW_TO_W, lambda x: x / KW_TO_W),
     "percent": (lambda x: x / 100.0, lambda x: x * 100.0),
+    "knot": (knot_to_m_s, lambda x: x / KNOT_TO_M_S),
 }
 _SI = {"rad/s", "Nm", "N m", "Pa", "m/s", "W", "m3", "m^3", "m3/s", "K", "N", "m", "kg", "s", "-", ""}
 
