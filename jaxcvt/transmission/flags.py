@@ -3,7 +3,9 @@
 A point's ``limits`` is the OR of the bits below. Bits 1-8 say which limit branch of the
 seed's Fig. A3 acted (the point then stores the limited state and ``T_ice_effective``);
 16 and 32 are warnings about the point; 64 is set only by the inverse table; 128 says the
-iteration hit its cap.
+iteration hit its cap. 256 is an extension of the issue's list: the converged state's power
+directions contradict the modes chosen from the loss-free solution (in the default: overrun near
+geared neutral, where the recirculating path self-locks); such a point is not physical.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ __all__ = [
     "BACKWARDS",
     "FLAG_NAMES",
     "LIMIT_BITS",
+    "MODE_MISMATCH",
     "NET_CLAMP",
     "NOT_CONVERGED",
     "PRESSURE",
@@ -30,6 +33,7 @@ NET_CLAMP = 16
 BACKWARDS = 32
 STAGE_OVERLAP = 64
 NOT_CONVERGED = 128
+MODE_MISMATCH = 256
 
 #: The bits that mean a limit branch changed the state (the point is "limited").
 LIMIT_BITS = U1_SPEED | U2_SPEED | PRESSURE | WHEEL_TORQUE
@@ -44,6 +48,8 @@ FLAG_NAMES: dict[int, str] = {
     BACKWARDS: "the pinion turns backwards (against the stage's forward direction)",
     STAGE_OVERLAP: "inverse table: two stages reach this pinion speed; the lower stage is kept",
     NOT_CONVERGED: "the iteration reached max_iter without meeting the stopping rule",
+    MODE_MISMATCH: "a power direction of the solved state contradicts the mode fixed from the loss-free solution"
+    " (U1 pump/motor, OG, or a planetary member); the static model has no consistent solution there",
 }
 
 

@@ -50,9 +50,10 @@ __all__ = [
 FLOORS = {"T_pin": 1.0, "omega_pin": 1e-2, "p": 1e4, "T_ice_effective": 1.0, "eta": 1e-6}
 #: An efficiency that moved by at most this many ulps counts as settled (model-notes section 8).
 ULP_RULE = 4
-#: Relaxation of the efficiency update: 1 (the seed's plain fixed point) until the update of the four
-#: efficiencies reverses direction (an oscillating iteration), then halved at each reversal down to this.
-RELAX_MIN = 0.25
+#: Bounds of the Aitken dynamic relaxation factor of the efficiency update (1 = the seed's plain fixed
+#: point, used for the first step; later steps use the Aitken/Irons-Tuck secant estimate, clipped here).
+RELAX_MIN = 0.1
+RELAX_MAX = 2.0
 _BIG = 1e30  # domain of the constant unit nets used when lossless
 
 
@@ -385,6 +386,23 @@ def _modes_from(sol: _Sol, omega_ice: Scalar, is_carrier: Bool[Array, ""]) -> _M
     )
 
 
+def _mode_mismatch(sol: _Sol, omega_ice: Scalar, is_carrier: Bool[Array, ""], modes: _Modes, literal: Any) -> Any:
+    """True where a power direction of ``sol`` strictly contradicts ``modes`` (flag bit 256)."""
+
+    def against(assumed: Bool[Array, ""], power: Scalar) -> Bool[Array, ""]:
+        return (assumed & (power < 0.0)) | (~assumed & (power > 0.0))
+
+    rel_m = jnp.where(is_carrier, 0.0, sol.T_m * (sol.omega_m - sol.omega_c))
+    hst = against(modes.u1_pumps, sol.T_u1 * sol.omega_u1) | against(modes.og_forward, sol.T_1 * omega_ice)
+    frame = (
+        against(modes.s1_drives, sol.T_s1 * (omega_ice - sol.omega_c))
+        | against(modes.r_drives, sol.T_r * (sol.omega_r - sol.omega_c))
+        | against(modes.m_drives, rel_m)
+    )
+    absolute = against(modes.s1_in, sol.T_s1 * omega_ice) | against(modes.r_in, sol.T_r * sol.omega_r)
+    return hst | jnp.where(literal, absolute, frame)
+
+
 def _eval_nets(nets: HydroNets, p: Scalar, lam: Scalar, omega_u1: Scalar, omega_u2: Scalar) -> tuple[Any, Any]:
     """The four efficiencies at a state; nets take magnitudes (model-notes section 9)."""
     x1 = jnp.stack([jnp.abs(p), jnp.abs(lam), jnp.abs(omega_u1)])
@@ -404,7 +422,7 @@ class _Carry(NamedTuple):
     i: Int[Array, ""]
     done: Bool[Array, ""]
     eta: tuple[Scalar, Scalar, Scalar, Scalar]
-    step: tuple[Scalar, Scalar, Scalar, Scalar]  # last update direction (net value minus previous eta)
+    resid: tuple[Scalar, Scalar, Scalar, Scalar]  # last residual: net value minus the eta it was evaluated with
     relax: Scalar
     clamped: Bool[Array, ""]
     sol: _Sol
@@ -443,11 +461,16 @@ def solve_point(
 
     def body(c: _Carry) -> _Carry:
         eta_net, clamped = _eval_nets(model.nets, c.sol.p, lam, c.sol.omega_u1, c.sol.omega_u2)
-        step = tuple(e_n - e_o for e_n, e_o in zip(eta_net, c.eta, strict=True))
-        reversed_ = sum(d * d_old for d, d_old in zip(step, c.step, strict=True)) < 0.0
-        relax = jnp.where(reversed_, jnp.maximum(0.5 * c.relax, RELAX_MIN), c.relax)
+        resid = tuple(e_n - e_o for e_n, e_o in zip(eta_net, c.eta, strict=True))
+        # Aitken dynamic relaxation: omega_k = -omega_{k-1} * r_{k-1}.(r_k - r_{k-1}) / |r_k - r_{k-1}|^2
+        d_r = tuple(r - r_old for r, r_old in zip(resid, c.resid, strict=True))
+        num = sum(r_old * d for r_old, d in zip(c.resid, d_r, strict=True))
+        den = sum(d * d for d in d_r)
+        aitken = -c.relax * num / jnp.where(den == 0.0, 1.0, den)
+        relax = jnp.where((c.i == 0) | (den == 0.0), c.relax, jnp.clip(aitken, RELAX_MIN, RELAX_MAX))
         eta = tuple(
-            jnp.where(relax == 1.0, e_n, e_o + relax * d) for e_n, e_o, d in zip(eta_net, c.eta, step, strict=True)
+            jnp.clip(e_o + relax * r, net.y_min, net.y_max)
+            for e_o, r, net in zip(c.eta, resid, model.nets, strict=True)
         )
         sol = _solve_fixed(model, stage, T_ice, omega_ice, lam, eta, modes, model.eta_OG, model.eta_gw)
         change = (
@@ -461,7 +484,7 @@ def solve_point(
             change = change + _rel(new, old, FLOORS["eta"])
             settled = settled & (jnp.abs(new - old) <= ULP_RULE * jnp.spacing(new))
         done = (change < model.toll) | settled
-        return _Carry(c.i + 1, done, eta, step, relax, clamped, sol)
+        return _Carry(c.i + 1, done, eta, resid, relax, clamped, sol)
 
     zero = jnp.zeros_like(T_ice)
     init = _Carry(jnp.zeros_like(T_ice, dtype=jnp.int32), zero_b, eta_one, (zero,) * 4, one, zero_b, sol0)
@@ -471,6 +494,8 @@ def solve_point(
     # no engine power, no efficiency: defined as 0 (T_ice = 0, or geared neutral at the pressure limit)
     eta_total = jnp.where(P_ice == 0.0, 0.0, s.T_pin * s.omega_pin / jnp.where(P_ice == 0.0, 1.0, P_ice))
     bits = s.limits | jnp.where(out.clamped, flags.NET_CLAMP, 0) | jnp.where(out.done, 0, flags.NOT_CONVERGED)
+    mismatch = _mode_mismatch(s, omega_ice, model.stage_is_carrier[stage], modes, model.seed_literal)
+    bits = bits | jnp.where(mismatch, flags.MODE_MISMATCH, 0)
     ev1, em1, ev2, em2 = out.eta
     return PointState(
         omega_pin=s.omega_pin,

@@ -21,7 +21,7 @@ from jaxcvt.errors import SolverError
 from jaxcvt.hydro.snn import HydroNets
 from jaxcvt.transmission import flags
 from jaxcvt.transmission.layout import ResolvedStage, lossless_member_speed, resolve_stages
-from jaxcvt.transmission.model import FLOORS, RELAX_MIN, ULP_RULE, driveline_efficiency
+from jaxcvt.transmission.model import FLOORS, RELAX_MAX, RELAX_MIN, ULP_RULE, driveline_efficiency
 
 __all__ = ["NumpyNet", "numpy_nets", "solve_point_reference"]
 
@@ -180,6 +180,25 @@ def _solve_fixed(
     }  # fmt: skip
 
 
+def _against(assumed: bool, power: float) -> bool:
+    """A power strictly of the other sign than the mode assumed."""
+    return power < 0.0 if assumed else power > 0.0
+
+
+def _mode_mismatch(sol: dict[str, Any], omega_ice: float, st: ResolvedStage, modes: _Modes, literal: bool) -> bool:
+    """Does a power direction of the solved state contradict the modes (flag bit 256)?"""
+    if _against(modes.u1_pumps, sol["T_u1"] * sol["omega_u1"]) or _against(modes.og_forward, sol["T_1"] * omega_ice):
+        return True
+    if literal:
+        return _against(modes.s1_in, sol["T_s1"] * omega_ice) or _against(modes.r_in, sol["T_r"] * sol["omega_r"])
+    rel_m = 0.0 if st.is_carrier else sol["T_m"] * (sol["omega_m"] - sol["omega_c"])
+    return (
+        _against(modes.s1_drives, sol["T_s1"] * (omega_ice - sol["omega_c"]))
+        or _against(modes.r_drives, sol["T_r"] * (sol["omega_r"] - sol["omega_c"]))
+        or _against(modes.m_drives, rel_m)
+    )
+
+
 def _consts(params: Params, st: ResolvedStage, lossless: bool, planetary_losses: str) -> _Consts:
     tr, hy = params.transmission, params.hydrostatic
     eta_dl = 1.0 if lossless else driveline_efficiency(params)
@@ -254,7 +273,7 @@ def solve_point_reference(
     # 2. start from unit hydrostatic efficiencies with those modes
     sol = _solve_fixed(c, st, T_ice, omega_ice, lam, ones, modes, c.eta_OG, c.eta_gw)
     eta = ones
-    step = (0.0, 0.0, 0.0, 0.0)
+    resid = (0.0, 0.0, 0.0, 0.0)
     relax = 1.0
     clamped = False
     done = False
@@ -269,13 +288,18 @@ def solve_point_reference(
             (ev1, k1), (em1, k2) = net_fns[0](x1), net_fns[1](x1)
             (ev2, k3), (em2, k4) = net_fns[2](x2), net_fns[3](x2)
             new_eta, clamped = (ev1, em1, ev2, em2), k1 or k2 or k3 or k4
-        # relaxation once the update oscillates (see model.RELAX_MIN)
-        new_step = tuple(e_n - e_o for e_n, e_o in zip(new_eta, eta, strict=True))
-        if sum(d * d_old for d, d_old in zip(new_step, step, strict=True)) < 0.0:
-            relax = max(0.5 * relax, RELAX_MIN)
-        if relax != 1.0:
-            new_eta = tuple(e_o + relax * d for e_o, d in zip(eta, new_step, strict=True))
-        step = new_step
+        # Aitken dynamic relaxation of the update (model.RELAX_MIN/RELAX_MAX); the first step is the plain one
+        new_resid = [e_n - e_o for e_n, e_o in zip(new_eta, eta, strict=True)]
+        d_r = [r - r_old for r, r_old in zip(new_resid, resid, strict=True)]
+        den = sum(d * d for d in d_r)
+        if i > 0 and den != 0.0:
+            num = sum(r_old * d for r_old, d in zip(resid, d_r, strict=True))
+            relax = min(max(-relax * num / den, RELAX_MIN), RELAX_MAX)
+        bounds = [(1.0, 1.0)] * 4 if net_fns is None else [(n.y_min, n.y_max) for n in net_fns]
+        new_eta = tuple(
+            min(max(e_o + relax * r, lo), hi) for e_o, r, (lo, hi) in zip(eta, new_resid, bounds, strict=True)
+        )
+        resid = tuple(new_resid)
         new = _solve_fixed(c, st, T_ice, omega_ice, lam, new_eta, modes, c.eta_OG, c.eta_gw)
         change = 0.0
         for key in ("T_pin", "omega_pin", "p", "T_ice_effective"):
@@ -291,6 +315,8 @@ def solve_point_reference(
     P_ice = sol["T_ice_effective"] * omega_ice
     eta_total = 0.0 if P_ice == 0.0 else sol["T_pin"] * sol["omega_pin"] / P_ice
     limits = sol["limits"] | (flags.NET_CLAMP if clamped else 0) | (0 if done else flags.NOT_CONVERGED)
+    if _mode_mismatch(sol, omega_ice, st, modes, c.seed_literal):
+        limits |= flags.MODE_MISMATCH
     return {
         "omega_pin": sol["omega_pin"],
         "T_pin": sol["T_pin"],
