@@ -24,6 +24,10 @@ def add_estimation_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--causal", action="store_true", help="the streaming preprocessing (what the live path does)")
     p.add_argument("--skip-bad", action="store_true", help="count and skip damaged parts of the log")
     p.add_argument("--brixius", action="store_true", help="Brixius traction efficiency instead of the Eq. (6) fit")
+    p.add_argument("--gnss", type=Path, default=None,
+                   help="GNSS sidecar (speed CSV or NMEA 0183) for V_grd, when [prep] ground_speed_source says gnss")
+    p.add_argument("--gnss-offset", type=float, default=0.0,
+                   help="seconds added to the sidecar's times to put them on the log's clock")
 
 
 def register(subparsers: Any) -> None:
@@ -36,12 +40,14 @@ def register(subparsers: Any) -> None:
 def run_estimate(args: argparse.Namespace) -> Any:
     """Parameters, table and the whole pipeline for one log."""
     from jaxcvt.pipeline import drawbar_from_log, estimation_table, resolve_tables
+    from jaxcvt.prep import read_gnss
 
     params = load_params(args.params)
     table_path = resolve_tables(params, args.tables, args.cache)
     table = estimation_table(table_path, params, allow_mismatch=args.allow_mismatch)
+    gnss = read_gnss(args.gnss, time_offset=args.gnss_offset) if args.gnss is not None else None
     result = drawbar_from_log(args.log, params, table, dbc=args.dbc, causal=args.causal, skip_bad=args.skip_bad,
-                              brixius=args.brixius)
+                              brixius=args.brixius, gnss=gnss)
     result.meta["tables"] = str(table_path)
     result.meta["params"] = params.source
     return result
