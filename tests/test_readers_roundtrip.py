@@ -75,7 +75,7 @@ def test_round_trip_gzip(written: tuple[str, Path], tmp_path: Path) -> None:
 
 
 def test_round_trip_in_small_chunks(written: tuple[str, Path]) -> None:
-    suffix, path = written
+    _, path = written
     chunks = list(iter_log(path, chunk_frames=257))
     assert len(chunks) > 5 and all(len(c) <= 257 for c in chunks)
     assert FrameTable.concat(chunks).equals(read_log(path))

@@ -26,6 +26,7 @@ See ``docs/formats.md``.
 from __future__ import annotations
 
 import gzip
+import io
 import os
 from collections.abc import Iterator
 from pathlib import Path
@@ -36,7 +37,7 @@ from jaxtyping import Int64
 
 from ...errors import LogFormatError
 from ..frames import FrameTable
-from ._base import MAX_LOCATIONS, ReadContext, ReadReport
+from ._base import MAX_LOCATIONS, GzipRaw, ReadContext, ReadReport, stream_damage
 
 __all__ = ["FORMATS", "FORMAT_NAMES", "ReadReport", "detect_format", "iter_log", "read_log", "sniff_format"]
 
@@ -126,7 +127,7 @@ def _open_stream(p: Path) -> BinaryIO:
             magic = f.read(2)
         if magic != b"\x1f\x8b":
             raise LogFormatError(f"{p}: the name ends in .gz but the file is not gzip-compressed; rename it")
-        return gzip.open(p, "rb")  # type: ignore[return-value]
+        return io.BufferedReader(GzipRaw(p), 1 << 20)  # type: ignore[return-value]
     return open(p, "rb")
 
 
@@ -164,6 +165,9 @@ def _chunks(ctx: ReadContext, p: Path) -> Iterator[tuple[FrameTable, Int64[np.nd
             yield from j1939_csv.read_chunks(stream, ctx)
         else:  # pragma: no cover - fmt validated by the caller
             raise LogFormatError(f"{p}: unknown format {fmt!r}")
+        damage = stream_damage(stream)
+        if damage:
+            ctx.truncated(damage)
 
 
 def _where(ctx: ReadContext, loc: int) -> str:

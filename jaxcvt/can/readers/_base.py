@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import io
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ...errors import LogFormatError
 
-__all__ = ["MAX_LOCATIONS", "ReadContext", "ReadReport"]
+__all__ = ["MAX_LOCATIONS", "GzipRaw", "ReadContext", "ReadReport", "stream_damage"]
 
 #: How many damage locations a report keeps (the counts go on).
 MAX_LOCATIONS = 10
@@ -101,3 +103,61 @@ class ReadContext:
             raise self.error(where, "the file is truncated or its compressed data is damaged")
         self.report.truncated = True
         self.report.truncated_at = where
+
+
+class GzipRaw(io.RawIOBase):
+    """gzip decompression that keeps every byte before damage (``gzip.GzipFile`` loses a whole read).
+
+    A truncated or corrupt stream ends early with ``damage`` saying where; several gzip members
+    in a row are read as one stream, as gzip does.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self._f = open(path, "rb")  # noqa: SIM115 - closed in close()
+        self._z = zlib.decompressobj(wbits=31)
+        self._buf = b""
+        self._eof = False
+        self.compressed_read = 0
+        self.decompressed = 0
+        #: None, or what went wrong and where (compressed byte offset)
+        self.damage: str | None = None
+
+    def readable(self) -> bool:
+        return True
+
+    def readinto(self, b: bytearray | memoryview) -> int:  # type: ignore[override]
+        want = len(b)
+        while len(self._buf) < want and not self._eof:
+            raw = self._f.read(1 << 20)
+            if not raw:
+                if not self._z.eof and (self.compressed_read or self._z.unconsumed_tail):
+                    self.damage = f"the gzip stream ends early (at compressed byte {self.compressed_read})"
+                self._eof = True
+                break
+            self.compressed_read += len(raw)
+            try:
+                out = self._z.decompress(raw)
+                while self._z.eof and self._z.unused_data:
+                    rest = self._z.unused_data
+                    self._z = zlib.decompressobj(wbits=31)
+                    out += self._z.decompress(rest)
+            except zlib.error as exc:
+                self.damage = f"the gzip data is corrupt near compressed byte {self.compressed_read} ({exc})"
+                self._eof = True
+                out = b""
+            self._buf += out
+        n = min(want, len(self._buf))
+        b[:n] = self._buf[:n]
+        self._buf = self._buf[n:]
+        self.decompressed += n
+        return n
+
+    def close(self) -> None:
+        self._f.close()
+        super().close()
+
+
+def stream_damage(stream: object) -> str | None:
+    """The damage a GzipRaw under ``stream`` ran into, if any."""
+    raw = getattr(stream, "raw", stream)
+    return getattr(raw, "damage", None)

@@ -10,7 +10,6 @@ path). Anything else (exponents, more digits) falls back to ``float()`` for just
 
 from __future__ import annotations
 
-import gzip
 import zlib
 from collections.abc import Iterator
 from typing import BinaryIO
@@ -18,7 +17,7 @@ from typing import BinaryIO
 import numpy as np
 from jaxtyping import Bool, Float64, Int64, UInt8, UInt64
 
-from ._base import ReadContext
+from ._base import ReadContext, stream_damage
 
 __all__ = [
     "HEX_LUT",
@@ -58,11 +57,16 @@ def iter_text_blocks(
     while True:
         try:
             chunk = stream.read(block_bytes)
-        except (EOFError, OSError, zlib.error, gzip.BadGzipFile) as exc:
+        except (EOFError, OSError, zlib.error) as exc:
             ctx.truncated(f"the compressed stream is damaged after {ctx.bytes_read} bytes ({exc})")
             chunk = b""
         if not chunk:
-            if tail:
+            damage = stream_damage(stream)
+            if damage:
+                ctx.truncated(damage)
+                if tail:  # the line the damage cut off is not trusted
+                    ctx.bad(f"line {line_no}", "cut off by the damage at the end of the file")
+            elif tail:
                 yield np.frombuffer(tail, dtype=np.uint8), line_no
             return
         ctx.bytes_read += len(chunk)

@@ -11,7 +11,7 @@ seconds) plus the record's time stamp, as python-can computes them; ``channel`` 
 
 from __future__ import annotations
 
-import gzip
+import io
 import os
 import shutil
 import tempfile
@@ -24,7 +24,7 @@ import numpy as np
 from jaxtyping import Int64
 
 from ..frames import FrameTable
-from ._base import ReadContext
+from ._base import GzipRaw, ReadContext
 
 __all__ = ["read_chunks"]
 
@@ -215,11 +215,11 @@ def read_chunks(path: Path, ctx: ReadContext) -> Iterator[tuple[FrameTable, Int6
     try:
         if path.suffix.lower() == ".gz":
             fd, tmp = tempfile.mkstemp(suffix=".mf4")
-            try:
-                with os.fdopen(fd, "wb") as out, gzip.open(path, "rb") as src:
-                    shutil.copyfileobj(src, out, 16 << 20)
-            except (OSError, EOFError) as exc:
-                ctx.truncated(f"the gzip stream is damaged ({exc})")
+            src = GzipRaw(path)
+            with os.fdopen(fd, "wb") as out, io.BufferedReader(src, 1 << 20) as buffered:
+                shutil.copyfileobj(buffered, out, 16 << 20)
+            if src.damage:
+                ctx.truncated(src.damage)
             path = Path(tmp)
         mdf = _open_mdf(path, ctx)
         try:

@@ -72,7 +72,10 @@ def read_chunks(stream: BinaryIO, ctx: ReadContext) -> Iterator[tuple[FrameTable
                 ctx.bad(f"line {n}", f"not a TRC frame line ({type(exc).__name__}: {exc})")
                 continue
             if msg is None:
-                ctx.report.skipped += 1
+                if _known_other_record(reader, cols):
+                    ctx.report.skipped += 1
+                else:
+                    ctx.bad(f"line {n}", f"not a TRC record (unknown type in {line[:40]!r})")
                 continue
             if (msg.dlc > 15 and not msg.is_fd) or len(msg.data) > 64 or msg.arbitration_id > 0x1FFFFFFF:
                 ctx.bad(f"line {n}", f"impossible frame (DLC {msg.dlc}, {len(msg.data)} data bytes)")
@@ -89,6 +92,29 @@ def read_chunks(stream: BinaryIO, ctx: ReadContext) -> Iterator[tuple[FrameTable
     finally:
         log.setLevel(old_level)
         text.detach()
+
+
+#: TRC record types that are not CAN frames (status, error counter, error frame, event; v1.x warnings)
+_OTHER_TYPES = {"ST", "EC", "ER", "EV", "Warng", "Error"}
+
+
+def _known_other_record(reader: Any, cols: tuple[str, ...]) -> bool:
+    """Whether a line python-can skipped is a TRC record of another kind (not garbage)."""
+    from can.io.trc import TRCFileVersion
+
+    version = reader.file_version
+    try:
+        if version in (TRCFileVersion.V2_0, TRCFileVersion.V2_1):
+            kind = cols[reader.columns["T"]]
+        elif version == TRCFileVersion.V1_1:
+            kind = cols[2]
+        elif version == TRCFileVersion.V1_3:
+            kind = cols[3]
+        else:  # 1.0: the bus information line has the identifier FFFFFFFF
+            return cols[2] == "FFFFFFFF"
+    except (IndexError, KeyError):
+        return False
+    return kind in _OTHER_TYPES
 
 
 class _LineCounter:
