@@ -387,7 +387,7 @@ class ModeRules:
     turn_rate: float = param(default=0.05, unit="rad/s", lo=0.0, hi=10.0,
                              doc="heading rate above which a slow 4WD tractor is turning (headland)")
     smooth: float = param(default=2.0, unit="s", lo=0.0, hi=60.0,
-                          doc="centred moving-average window of force and heading rate")
+                          doc="centred moving-median window of force and heading rate")
     stop_bridge: float = param(default=30.0, unit="s", lo=0.0, hi=3600.0,
                                doc="a shorter stop between two transport runs is transport (traffic)")
     fill_max: float = param(default=10.0, unit="s", lo=0.0, hi=3600.0,

@@ -179,8 +179,8 @@ def _sha256(path: Path) -> str:
 def _outputs(task: FileTask, sha: str) -> tuple[Path, Path]:
     """The partial aggregate and the sidecar of a file (named by content, so a renamed file still resumes)."""
     stem = _safe_id(Path(task.path).name)
-    base = Path(task.out_dir) / "partials" / task.machine / f"{stem}-{sha[:16]}"
-    return base.with_suffix(".npz"), base.with_suffix(".json")
+    folder = Path(task.out_dir) / "partials" / task.machine
+    return folder / f"{stem}-{sha[:16]}.npz", folder / f"{stem}-{sha[:16]}.json"
 
 
 def _row(task: FileTask, sha: str, status: str, error: str = "", **kw: Any) -> dict[str, Any]:

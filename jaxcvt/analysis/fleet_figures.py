@@ -46,7 +46,7 @@ def max_power_traction_curves(params: Any, table: Any, n_speed: int = 240, n_eng
     P_par = sum(parasitic_power(omega_ice, r) for r in (par.precharge, par.lube, par.cooling))
     T_net = net_torque(T_fl * omega_ice, P_par, 0.0, 0.0, omega_ice)
     omega_pin = V / dl.rolling_radius_rear * dl.rear_axle_ratio
-    TT, WW, PP = (a.ravel() for a in np.meshgrid(T_net, omega_ice, omega_pin, indexing="ij"))
+    TT, WW, PP = (a.ravel() for a in np.broadcast_arrays(T_net[:, None], omega_ice[:, None], omega_pin[None, :]))
     dtype = table.T_pin_pairs.dtype
     T_pin, _ = lookup(table, jnp.asarray(TT, dtype), jnp.asarray(WW, dtype), jnp.asarray(PP, dtype))
     P_wheel = np.asarray(T_pin, np.float64) * PP * dl.eta_m ** dl.n_gears_4wd

@@ -8,7 +8,7 @@ what the four modes physically are (thresholds in ``[maps.modes]``, docs/fleet.m
 2. **transport**: ground speed at or above ``V_transport``, or moving in 2WD without a PTO
    (road and yard work is done in 2WD; field work in 4WD, seed Table 2);
 3. **field pass**: moving slowly in 4WD, not turning, with the drawbar force (centred
-   ``smooth``-second mean) at or above ``F_pass``; or moving slowly with a PTO engaged
+   ``smooth``-second median) at or above ``F_pass``; or moving slowly with a PTO engaged
    (PTO-driven implements; the force estimate is masked there, seed section 2.1.4);
 4. **headland**: moving slowly in 4WD and turning (|heading rate| at or above ``turn_rate``,
    from the VDS compass bearing SPN 165), or in 4WD below ``F_pass`` (implement lifted);
@@ -20,7 +20,7 @@ what the four modes physically are (thresholds in ``[maps.modes]``, docs/fleet.m
 Durations: a standing spell shorter than ``stop_bridge`` between two transport runs is part of
 the transport (a junction, traffic); a longer one is idle.
 
-The classifier works on whole sequences (durations and the centred means need the
+The classifier works on whole sequences (durations and the centred medians need the
 neighbours), in NumPy; it has no physics of its own.
 """
 
@@ -80,19 +80,17 @@ def runs(labels: Int[np.ndarray, " n"]) -> tuple[Int[np.ndarray, " r"], Int[np.n
     return starts, lengths, labels[starts]
 
 
-def _centred_mean(x: Float[np.ndarray, " n"], w: int) -> Float[np.ndarray, " n"]:
-    """Mean over a centred window of ``w`` samples ignoring NaN (NaN where the window has no value)."""
+def _centred_median(x: Float[np.ndarray, " n"], w: int) -> Float[np.ndarray, " n"]:
+    """Median over a centred window of ``w`` samples, ignoring NaN (NaN where the window has no value).
+
+    A median, not a mean: one absurd sample (an estimate far outside its fit) must not swing a
+    whole window, and running sums lose every small value after a huge one.
+    """
+    import pandas as pd
+
     if w <= 1:
         return x.astype(np.float64)
-    ok = np.isfinite(x)
-    v = np.concatenate(([0.0], np.cumsum(np.where(ok, x, 0.0))))
-    c = np.concatenate(([0], np.cumsum(ok)))
-    n = x.shape[0]
-    lo = np.clip(np.arange(n) - w // 2, 0, n)
-    hi = np.clip(np.arange(n) - w // 2 + w, 0, n)
-    cnt = c[hi] - c[lo]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(cnt > 0, (v[hi] - v[lo]) / np.maximum(cnt, 1), np.nan)
+    return pd.Series(x, dtype=np.float64).rolling(w, center=True, min_periods=1).median().to_numpy()
 
 
 def heading_rate(
@@ -163,11 +161,11 @@ def classify_modes(
         return mode, rep
     dt = float(np.median(np.diff(time))) if n > 1 else 1.0
     w = max(1, round(rules.smooth / dt)) if dt > 0 else 1
-    F_s = _centred_mean(np.asarray(F_d, np.float64), w)
+    F_s = _centred_median(np.asarray(F_d, np.float64), w)
     if heading_rate is None:
         rate = np.full(n, np.nan)
     else:
-        rate = np.abs(_centred_mean(np.asarray(heading_rate, np.float64), w))
+        rate = np.abs(_centred_median(np.asarray(heading_rate, np.float64), w))
     rep.heading_available = bool(np.isfinite(rate).any())
     if not rep.heading_available:
         rep.notes.append("no compass bearing (SPN 165): headland turns are told from the force alone")
