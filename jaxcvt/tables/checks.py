@@ -35,8 +35,8 @@ from jaxcvt.tables.store import STAGE_FIELDS, Tables, open_tables
 __all__ = ["CheckResult", "format_report", "params_from_table", "run_checks"]
 
 # Flag bits (jaxcvt.transmission.flags), repeated here so the checker reads files without the solver.
-U1_SPEED, U2_SPEED, PRESSURE, WHEEL_TORQUE, NET_CLAMP, BACKWARDS, STAGE_OVERLAP, NOT_CONVERGED = (
-    1, 2, 4, 8, 16, 32, 64, 128,
+U1_SPEED, U2_SPEED, PRESSURE, WHEEL_TORQUE, NET_CLAMP, BACKWARDS, STAGE_OVERLAP, NOT_CONVERGED, MODE_MISMATCH = (
+    1, 2, 4, 8, 16, 32, 64, 128, 256,
 )  # fmt: skip
 LIMIT_BITS = U1_SPEED | U2_SPEED | PRESSURE | WHEEL_TORQUE
 
@@ -53,7 +53,9 @@ FLOORS = {"omega_pin": 1e-2, "T_pin": 1.0, "p": 1e4, "T_ice_effective": 1.0, "et
 #: ~2e-5 rad/s absolute and eta_total (proportional to omega_pin there) likewise: the comparison is
 #: relative to max(|a|, |b|, floor), i.e. 1e-4 relative or 1e-4 rad/s (0.02 km/h at the wheels would be
 #: 1 rad/s) / 1e-5 in efficiency absolute, whichever is looser.
-DTYPE_FLOORS = {"omega_pin": 1.0, "T_pin": 1.0, "p": 1e4, "T_ice_effective": 1.0, "eta_total": 0.1}
+#: T_ice_effective: where the pressure limit acts next to the statics' singular point (overrun near
+#: geared neutral) it is a product den * T_u2 with T_u2 ~ 1e3 N m, resolved by float32 to ~1e-3 N m.
+DTYPE_FLOORS = {"omega_pin": 1.0, "T_pin": 1.0, "p": 1e4, "T_ice_effective": 10.0, "eta_total": 0.1}
 
 
 @dataclass
@@ -223,7 +225,7 @@ def run_checks(
         mono_viol = mono_n = 0
         eta_viol = eta_n = 0
         eta_min, eta_max = math.inf, -math.inf
-        n_backwards = 0
+        n_backwards = n_mismatch = 0
         over: dict[str, float] = {"p": 0.0, "omega_u1": 0.0, "omega_u2": 0.0, "T_wheels": 0.0}
         unflagged_reduction = 0
         p_bit_off_limit = 0
@@ -255,6 +257,10 @@ def run_checks(
             # 4 efficiency bounds
             fwd = (lim & BACKWARDS) == 0
             n_backwards += int(np.count_nonzero(~fwd))
+            # bit 256: the solver found no state consistent with its modes (not physical): flagged, counted
+            physical = (lim & MODE_MISMATCH) == 0
+            n_mismatch += int(np.count_nonzero(~physical))
+            fwd &= physical
             sel = free & fwd & (T[:, None, None] > 0.0) & (f["omega_pin"] > 0.0)
             eta = f["eta_total"].astype(np.float64)
             eta_hi = 1.0 + POWER_RTOL if lossless else 1.0  # loss-free: 1 up to rounding
@@ -305,7 +311,8 @@ def run_checks(
                 CheckResult(
                     4, "0 < eta_total <= 1, valley at the shifts", eta_viol == 0 and eta_n > 0 and valley_ok,
                     f"{eta_viol} of {eta_n} converged unlimited forward points outside (0, 1] (range"
-                    f" [{eta_min:.4g}, {eta_max:.4g}]); {n_backwards} points flagged backwards; {valley_detail}",
+                    f" [{eta_min:.4g}, {eta_max:.4g}]); {n_backwards} points flagged backwards and {n_mismatch} flagged"
+                    f" mode-mismatch (256), not counted; {valley_detail}",
                     {"violations": eta_viol, "n": eta_n, "eta_min": eta_min, "eta_max": eta_max},
                 )
             )
@@ -383,7 +390,8 @@ def _check_dtypes(tables: Tables, params: Any, n_sample: int, seed: int) -> Chec
         )
         S = np.full(n + pad, int(tables.stage_attrs(k)["index"]), np.int32)
         res = solver.solve(T_s, W_s, L_s, S)
-        back = ((stored["limits"] & BACKWARDS) != 0) | ((res["limits"][:n] & BACKWARDS) != 0)
+        skip = BACKWARDS | MODE_MISMATCH
+        back = ((stored["limits"] & skip) != 0) | ((res["limits"][:n] & skip) != 0)
         n_back += int(back.sum())
         both = stored["converged"] & res["converged"][:n] & ~back
         n_cmp += int(both.sum())
@@ -397,7 +405,7 @@ def _check_dtypes(tables: Tables, params: Any, n_sample: int, seed: int) -> Chec
     return CheckResult(
         7, "float32 vs float64", w <= DTYPE_RTOL and n_cmp > 0,
         f"{dtype} table vs a {other} re-solve of {n_sample} random points per stage ({n_cmp} converged in both;"
-        f" {n_back} backwards-flagged points at the standstill skipped):"
+        f" {n_back} points flagged backwards (standstill) or mode-mismatch skipped):"
         f" max relative difference {w:.3g} (limit {DTYPE_RTOL:g}, floors {DTYPE_FLOORS}; "
         + ", ".join(f"{k} {v:.2g}" for k, v in worst.items()) + ")",
         {"worst": worst, "n": n_cmp},

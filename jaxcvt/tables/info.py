@@ -30,6 +30,7 @@ _BITS = {
     32: "BACKWARDS",
     64: "STAGE_OVERLAP",
     128: "NOT_CONVERGED",
+    256: "MODE_MISMATCH",
 }
 
 

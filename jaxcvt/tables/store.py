@@ -82,7 +82,7 @@ STAGE_FIELDS: dict[str, FieldSpec] = {
         "-",
         "int32",
         "flag bits: 1 U1 speed, 2 U2 speed, 4 pressure, 8 wheel torque, 16 net input clamped, "
-        "32 pinion backwards, 128 not converged",
+        "32 pinion backwards, 128 not converged, 256 power directions contradict the loss-free modes",
     ),
 }
 
@@ -176,7 +176,8 @@ class TableWriter:
         h5.attrs["n_stages"] = np.int32(self.n_stages)
         axes = h5.create_group("axes")
         for name, values in (("T_ice", T_ice), ("omega_ice", omega_ice), ("lam", lam)):
-            ds = axes.create_dataset(name, data=np.asarray(values, dtype=self.float_dtype))
+            # axes are float64 in every table: exact uniform steps for the lookups
+            ds = axes.create_dataset(name, data=np.asarray(values, dtype=np.float64))
             ds.attrs["units"] = _AXES_UNITS[name]
         axes["lam"].attrs["description"] = "swash position (i - n)/n, ascending; a stage's sweep is its attribute"
         axes["T_ice"].attrs["description"] = "engine torque (below zero: overrun)"
@@ -218,7 +219,7 @@ class TableWriter:
         g = self.h5.create_group("inverse")
         for key, value in attrs.items():
             g.attrs[key] = _attr(value)
-        ax = g.create_dataset("omega_pin", data=np.asarray(omega_pin, dtype=self.float_dtype))
+        ax = g.create_dataset("omega_pin", data=np.asarray(omega_pin, dtype=np.float64))
         ax.attrs["units"] = "rad/s"
         ax.attrs["description"] = "uniform pinion-speed axis from 0"
         nT, nW, _ = self.shape
