@@ -485,7 +485,8 @@ class Decoder:
         limits = TpLimits()
         if can_config is not None:
             limits = TpLimits(max_sessions=can_config.tp_max_sessions, max_open_bytes=can_config.tp_max_open_bytes)
-        ext = [m for m in self.plan.messages if m.is_extended]
+        tp_pgns = (PGN_TP_CM, PGN_TP_DT)
+        ext = [m for m in self.plan.messages if m.is_extended and m.pgn not in tp_pgns]
         self._messages = ext
         # Index: identifier bits 8-25 (EDP, DP, PF, PS). PDU1 PGNs fill all 256 PS (destination) slots.
         self._lut = np.full(1 << PGN_BITS, _CODE_NONE, dtype=np.int32)
@@ -494,6 +495,11 @@ class Decoder:
             self._lut[pgn : pgn + 256 if pdu1 else pgn + 1] = code
         self._key_dtype = np.uint16 if len(ext) < 255 else np.int64
         unsupported = list(self.plan.unsupported)
+        unsupported += [
+            f"{m.name}: TP.CM/TP.DT are handled by the transport-protocol reassembler, not decoded as signals"
+            for m in self.plan.messages
+            if m.is_extended and m.pgn in tp_pgns
+        ]
         unsupported += [
             f"{m.name}: 11-bit standard frame message (not decoded)" for m in self.plan.messages if not m.is_extended
         ]
@@ -621,7 +627,7 @@ class Decoder:
     ) -> None:
         groups: dict[tuple[int, int], list[TpMessage]] = {}
         for msg in msgs:
-            m = int(self._lut[msg.pgn])
+            m = int(self._lut[msg.pgn]) if 0 <= msg.pgn < (1 << PGN_BITS) else _CODE_NONE
             if m >= 0:
                 groups.setdefault((m, msg.source_address), []).append(msg)
         for (m, sa), group in groups.items():
