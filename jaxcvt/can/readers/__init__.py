@@ -25,7 +25,6 @@ See ``docs/formats.md``.
 
 from __future__ import annotations
 
-import gzip
 import io
 import os
 from collections.abc import Iterator
@@ -112,11 +111,8 @@ def detect_format(path: str | os.PathLike[str]) -> str:
 
 def _read_head(p: Path, n: int = 4096) -> bytes:
     if _is_gzip(p):
-        try:
-            with gzip.open(p, "rb") as f:
-                return f.read(n)
-        except (OSError, EOFError):
-            return b""
+        with io.BufferedReader(GzipRaw(p)) as f:
+            return f.read(n)
     with open(p, "rb") as f:
         return f.read(n)
 
