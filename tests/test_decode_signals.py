@@ -259,3 +259,22 @@ def test_state_value_named_by_the_dbc_is_not_an_error() -> None:
     dec = decode_frames(frames(rows))
     np.testing.assert_array_equal(dec.get(899).value, [14.0, np.nan])
     assert dec.stats.nan_counts[(899, 0)].error == 0
+
+
+def test_overlapping_signals_accepted_non_strictly_and_said(tmp_path: Path) -> None:
+    text = """VERSION ""
+NS_ :
+BS_:
+BU_:
+BO_ 2566844928 LFE1X: 8 Vector__XXX
+ SG_ A : 0|16@1+ (0.05,0) [0|3212.75] "l/h" Vector__XXX
+ SG_ B : 8|16@1+ (1,0) [0|64255] "" Vector__XXX
+"""
+    p = tmp_path / "overlap.dbc"
+    p.write_text(text)
+    with pytest.raises(CanDecodeError):
+        load_dbc(p)  # strict
+    plan = load_plan(p)
+    assert "without cantools' strict checks" in plan.unsupported[0] and "overlap.dbc" in plan.unsupported[0]
+    dec = decode_frames(frames([(0.0, LFE1, 0, (400).to_bytes(2, "little") + b"\x00" * 6)]), dbc=p)
+    assert dec.unnamed[("LFE1X.A", 0)].value[0] == pytest.approx(20.0 / 3.6e6)

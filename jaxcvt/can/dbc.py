@@ -17,6 +17,7 @@ in :attr:`DecodePlan.unconverted_units`.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -131,8 +132,12 @@ class DecodePlan:
         return {m.key: i for i, m in enumerate(self.messages)}
 
 
-def load_dbc(path: str | Path | None = None) -> cantools.database.can.Database:
-    """Parse a DBC with cantools (default: the shipped one); errors name the file."""
+def load_dbc(path: str | Path | None = None, *, strict: bool = True) -> cantools.database.can.Database:
+    """Parse a DBC with cantools (default: the shipped one); errors name the file.
+
+    ``strict=False`` lets cantools accept overlapping signals or signals beyond the message
+    length (some published DBCs have them); :func:`load_plan` retries that way and says so.
+    """
     p = Path(path) if path is not None else DEFAULT_DBC_PATH
     if not p.is_file():
         raise CanDecodeError(f"{p}: DBC file not found; pass --dbc with an existing .dbc file")
@@ -143,7 +148,7 @@ def load_dbc(path: str | Path | None = None) -> cantools.database.can.Database:
     except OSError as exc:
         raise CanDecodeError(f"{p}: cannot read the DBC file: {exc}") from None
     try:
-        db = cantools.database.load_string(text, database_format="dbc", strict=True)
+        db = cantools.database.load_string(text, database_format="dbc", strict=strict)
     except Exception as exc:  # cantools raises several types (ParseError, Error, ValueError ...)
         raise CanDecodeError(f"{p}: not a valid DBC file: {exc}; fix the file or pass another --dbc") from None
     if not isinstance(db, cantools.database.can.Database):
@@ -244,4 +249,14 @@ def load_plan(dbc: str | Path | DecodePlan | cantools.database.can.Database | No
     if isinstance(dbc, cantools.database.can.Database):
         return compile_dbc(dbc, "<cantools database>")
     p = Path(dbc) if dbc is not None else DEFAULT_DBC_PATH
-    return compile_dbc(load_dbc(p), str(p))
+    try:
+        return compile_dbc(load_dbc(p), str(p))
+    except CanDecodeError as exc:
+        strict_error = exc
+    try:
+        db = load_dbc(p, strict=False)
+    except CanDecodeError:
+        raise strict_error from None
+    plan = compile_dbc(db, str(p))
+    note = f"accepted only without cantools' strict checks ({strict_error}); check overlapping signals"
+    return dataclasses.replace(plan, unsupported=(note, *plan.unsupported))
