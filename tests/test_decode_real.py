@@ -63,9 +63,7 @@ def _reference_messages(path: Path) -> list[tuple[float, int, bytes]]:
     ]
 
 
-def _cantools_reference(
-    msgs: list[tuple[float, int, bytes]], spn: int
-) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+def _cantools_reference(msgs: list[tuple[float, int, bytes]], spn: int) -> dict[int, tuple[np.ndarray, np.ndarray]]:
     """Per source address: (time, value in SI, NaN where raw is J1939 not-available/error)."""
     db = cantools.database.load_file(str(DEFAULT_DBC_PATH))
     name, sig_name, unit = CHECKED[spn]
