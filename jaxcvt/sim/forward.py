@@ -291,6 +291,9 @@ def forward(
     lam0 = (rho - a_st[stage]) / b_st[stage]
     T0 = np.where(T_pin_solve >= 0, T_pin_solve / np.maximum(rho, 1e-9) / sim.eta_guess,
                   T_pin_solve / np.maximum(rho, 1e-9) * sim.eta_guess)
+    # traction needs engine torque, engine braking needs overrun: keep T_ice on the side of the power flow
+    T_lo = np.where(T_pin_solve > 0, 0.0, T_lo)
+    T_hi = np.where(T_pin_solve < 0, 0.0, T_hi)
     T0 = np.clip(T0, T_lo, T_hi)
 
     step = max(1, round(FS / sim.solve_rate))
@@ -334,9 +337,15 @@ def forward(
     T_ok = np.abs(res["T_pin"] - T_t) <= T_RTOL * np.abs(T_t) + 1.0
     # engine braking saturated at fuel cut: the service brakes give the rest (not a reduction)
     braking = (~T_ok & w_ok & (T_t < 0) & (res["T_pin"] <= 0) & (T_t < res["T_pin"])) | (brake_only[sel] & w_ok & T_ok)
-    cut = ~(T_ok & w_ok) & ~braking
-    # a cut sample keeps what the transmission gave, but never more than asked (nor the other sign)
-    res["T_pin"] = np.where(cut, np.clip(res["T_pin"], np.minimum(T_t, 0.0), np.maximum(T_t, 0.0)), res["T_pin"])
+    contradicts = (res["limits"] & flags.MODE_MISMATCH) != 0
+    cut = (~(T_ok & w_ok) & ~braking) | contradicts
+    # a cut sample keeps what the transmission gave, but never more than asked (nor the other sign), and
+    # never more power than the engine put in (near geared neutral the solver can return states whose
+    # power directions contradict its loss-free modes, bit 256: they are cut to what the power allows)
+    P_in = np.maximum(res["T_ice_effective"], 0.0) * omega_ice[sel]
+    T_cap = np.where(w_t > 0, P_in / np.maximum(w_t, 1e-9), 0.0)
+    T_cut = np.clip(res["T_pin"], np.minimum(T_t, 0.0), np.minimum(np.maximum(T_t, 0.0), T_cap))
+    res["T_pin"] = np.where(cut, T_cut, res["T_pin"])
     if (~w_ok).any():
         notes.append(f"{int((~w_ok).sum())} solved samples: pinion speed not reachable at this engine speed")
 

@@ -101,9 +101,9 @@ class Implement:
 
 
 #: Maschio Unico XL plough: 2.0 m, 0.25 m (seed section 2.1.1); D497 mouldboard A = 652, C = 5.1.
-PLOUGH = Implement(A=652.0, C=5.1, units=2.0, depth_cm=25.0, F_i=1.75, sigma_rel=0.10, load_transfer=0.25)
+PLOUGH = Implement(A=652.0, C=5.1, units=2.0, depth_cm=25.0, F_i=1.75, sigma_rel=0.08, load_transfer=0.25)
 #: Maschio Artiglio subsoiler: 7 anchors, 0.50 m (seed section 2.1.1); D497 subsoiler A = 226, C = 1.8.
-SUBSOILER = Implement(A=226.0, C=1.8, units=7.0, depth_cm=50.0, F_i=0.85, sigma_rel=0.10, load_transfer=0.25)
+SUBSOILER = Implement(A=226.0, C=1.8, units=7.0, depth_cm=50.0, F_i=0.85, sigma_rel=0.08, load_transfer=0.25)
 
 
 @dataclass(frozen=True, eq=False)
@@ -229,7 +229,7 @@ def _drawbar_rep(rng: np.random.Generator, peak_N: float, ramp_s: float, heading
     rise = np.concatenate([np.zeros(n_acc), (np.linspace(0, 1, n_ramp) ** 1.3), np.linspace(1, 0, n_stop) ** 2])
     F = 8e3 + (peak_N - 8e3) * rise
     # braking tractor and rope: 1-2 Hz oscillation and slow surges (seed section 3.1)
-    F = F + (2.5e3 + 0.05 * F) * _noise(rng, n, 0.6, 2.0) + 0.04 * F * _noise(rng, n, 0.02, 0.3)
+    F = F + (1.5e3 + 0.03 * F) * _noise(rng, n, 0.5, 1.5) + 0.04 * F * _noise(rng, n, 0.02, 0.3)
     F[:n_acc] *= np.linspace(0, 1, n_acc)
     pull = _Seg(V, np.maximum(F, 0.0), 0, True, np.zeros(n, bool), np.zeros(n), _const(n, heading),
                 _const(n, 0.0), 0.10)
@@ -291,7 +291,9 @@ def _transport(rng: np.random.Generator, setup: Setup, params: Params, reverse: 
     turns = np.cumsum(np.diff(stopped.astype(int), prepend=0) == -1) * (np.pi / 2)
     heading = np.mod(heading + turns * np.where(rng.random() < 0.5, 1, -1), 2 * np.pi)
     grade = 0.0007 + 0.008 * _noise(rng, n, 0.0, 0.005)  # seed: 0.07 % mean gradient; bridges and dips
-    return _Seg(V, np.zeros(n), 2, False, np.zeros(n, bool), np.zeros(n), heading, grade, 0.0, True)
+    # road unevenness and tyre hop: a small force fluctuation while rolling (seed: RT force rates ~3 kN/s)
+    F_road = 0.012 * setup.mass * G_ACC * _noise(rng, n, 0.2, 1.5) * np.minimum(V / 2.0, 1.0)
+    return _Seg(V, F_road, 2, False, np.zeros(n, bool), np.zeros(n), heading, grade, 0.0, True)
 
 
 # --------------------------------------------------------------------------- missions
