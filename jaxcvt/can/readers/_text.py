@@ -22,6 +22,7 @@ from ._base import ReadContext, stream_damage
 __all__ = [
     "HEX_LUT",
     "gather",
+    "gather_records",
     "iter_text_blocks",
     "line_bounds",
     "parse_decimal",
@@ -138,15 +139,31 @@ def gather(
             inside = (idx >= 0) & (idx < buf.size)
             out[inside] = buf[idx[inside]]
         return out
-    # rows of a sliding-window view: one n x width byte copy, no index matrix
+    # buf seen as overlapping width-byte records, one at every byte offset: a fancy index then
+    # copies whole records (memcpy each), no index matrix
     s = np.clip(start, 0, buf.size - width)
-    out = np.lib.stride_tricks.sliding_window_view(buf, width)[s]
+    records = np.ndarray((buf.size - width + 1,), dtype=np.dtype(f"V{width}"), buffer=buf, strides=(1,))
+    out = records[s].view(np.uint8).reshape(n, width)
     edge = np.flatnonzero(s != start)
     if edge.size:
         idx = start[edge, None] + np.arange(width, dtype=np.int64)[None, :]
         inside = (idx >= 0) & (idx < buf.size)
         out[edge] = np.where(inside, buf[np.clip(idx, 0, buf.size - 1)], np.uint8(pad))
     return out
+
+
+def gather_records(buf: UInt8[np.ndarray, " nbytes"], pos: Int64[np.ndarray, " n"], dtype: np.dtype) -> np.ndarray:
+    """Structured records of ``dtype`` starting at byte offsets ``pos`` (any alignment; zero past the end)."""
+    size = dtype.itemsize
+    if buf.size >= size and pos.size and int(pos.min()) >= 0 and int(pos.max()) <= buf.size - size:
+        if pos.size > 1:
+            step = int(pos[1] - pos[0])
+            if step > 0 and bool((np.diff(pos) == step).all()):
+                # evenly spaced (a run of equal objects): a strided view, no copy at all
+                return np.ndarray((pos.size,), dtype=dtype, buffer=buf, offset=int(pos[0]), strides=(step,))
+        records = np.ndarray((buf.size - size + 1,), dtype=dtype, buffer=buf, strides=(1,))
+        return records[pos]
+    return np.ascontiguousarray(gather(buf, pos, size, pad=0)).view(dtype).reshape(-1)
 
 
 def parse_hex(

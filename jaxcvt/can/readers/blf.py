@@ -21,9 +21,11 @@ rounded division, plus the file's start time, bit-identical to python-can's ``De
 
 from __future__ import annotations
 
+import os
 import struct
 import zlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from decimal import Decimal
 from typing import BinaryIO
 
@@ -32,6 +34,7 @@ from jaxtyping import Int64, UInt8
 
 from ..frames import FrameTable
 from ._base import ReadContext
+from ._text import gather, gather_records
 
 __all__ = ["read_chunks"]
 
@@ -65,12 +68,19 @@ def _systemtime_to_timestamp(st: tuple[int, ...]) -> float:
         return 0.0
 
 
+_UINT = {1: "<u1", 2: "<u2", 4: "<u4", 8: "<u8"}
+
+
 def _u(buf: UInt8[np.ndarray, " n"], pos: Int64[np.ndarray, " m"], nbytes: int) -> Int64[np.ndarray, " m"]:
-    """Little-endian unsigned integers of ``nbytes`` bytes at ``pos`` (any alignment)."""
-    out = np.zeros(pos.size, dtype=np.uint64)
-    for j in range(nbytes - 1, -1, -1):
-        out = (out << np.uint64(8)) | buf[pos + j].astype(np.uint64)
-    return out.astype(np.int64) if nbytes < 8 else out  # type: ignore[return-value]
+    """Little-endian unsigned integers of ``nbytes`` bytes at ``pos`` (any alignment).
+
+    Returns int64, or uint64 for 8 bytes.
+    """
+    if pos.size == 0:
+        return np.zeros(0, np.uint64 if nbytes == 8 else np.int64)
+    raw = np.ascontiguousarray(gather(buf, pos, nbytes, pad=0))
+    out = raw.view(_UINT[nbytes]).reshape(-1)
+    return out if nbytes == 8 else out.astype(np.int64)
 
 
 class _Walker:
@@ -88,8 +98,8 @@ class _Walker:
         n = buf.size
         if n < 4:
             return np.zeros(0, np.int64), 0, []
-        hit = (buf[:-3] == 76) & (buf[1:-2] == 79) & (buf[2:-1] == 66) & (buf[3:] == 74)
-        cand = np.flatnonzero(hit).astype(np.int64)
+        ell = np.flatnonzero(buf[:-3] == 76).astype(np.int64)
+        cand = ell[(buf[ell + 1] == 79) & (buf[ell + 2] == 66) & (buf[ell + 3] == 74)]
         m = cand.size
         complete = cand + 16 <= n
         size = np.zeros(m, np.int64)
@@ -161,6 +171,85 @@ class _Walker:
         return visited
 
 
+_HDR_V1 = [
+    ("sig", "V4"),
+    ("hsize", "<u2"),
+    ("hver", "<u2"),
+    ("size", "<u4"),
+    ("type", "<u4"),
+    ("oflags", "<u4"),
+    ("client", "<u2"),
+    ("over", "<u2"),
+    ("ticks", "<u8"),
+]
+_HDR_V2 = [
+    ("sig", "V4"),
+    ("hsize", "<u2"),
+    ("hver", "<u2"),
+    ("size", "<u4"),
+    ("type", "<u4"),
+    ("oflags", "<u4"),
+    ("tstat", "u1"),
+    ("res", "u1"),
+    ("over", "<u2"),
+    ("ticks", "<u8"),
+    ("orig", "<u8"),
+]
+# Object bodies, as python-can's struct formats (CAN_MSG_STRUCT, CAN_ERROR_EXT_STRUCT, ...)
+_BODIES: dict[int, list[tuple[str, str] | tuple[str, str, tuple[int]]]] = {
+    CAN_MESSAGE: [("channel", "<u2"), ("flags", "u1"), ("dlc", "u1"), ("id", "<u4"), ("data", "u1", (8,))],
+    CAN_ERROR_EXT: [
+        ("channel", "<u2"),
+        ("elen", "<u2"),
+        ("eflags", "<u4"),
+        ("ecc", "u1"),
+        ("epos", "u1"),
+        ("dlc", "u1"),
+        ("pad", "u1"),
+        ("flen", "<u4"),
+        ("id", "<u4"),
+        ("fext", "<u2"),
+        ("pad2", "<u2"),
+        ("data", "u1", (8,)),
+    ],
+    CAN_FD_MESSAGE: [
+        ("channel", "<u2"),
+        ("flags", "u1"),
+        ("dlc", "u1"),
+        ("id", "<u4"),
+        ("flen", "<u4"),
+        ("bits", "u1"),
+        ("fd_flags", "u1"),
+        ("valid", "u1"),
+        ("pad", "V5"),
+        ("data", "u1", (64,)),
+    ],
+    CAN_FD_MESSAGE_64: [
+        ("channel", "u1"),
+        ("dlc", "u1"),
+        ("valid", "u1"),
+        ("txc", "u1"),
+        ("id", "<u4"),
+        ("flen", "<u4"),
+        ("fd_flags", "<u4"),
+        ("btr_a", "<u4"),
+        ("btr_d", "<u4"),
+        ("brs_off", "<u4"),
+        ("crc_off", "<u4"),
+        ("bits", "<u2"),
+        ("dir", "u1"),
+        ("ext_off", "u1"),
+        ("crc", "<u4"),
+    ],
+}
+_BODIES[CAN_MESSAGE2] = _BODIES[CAN_MESSAGE]
+
+
+def _records(buf: UInt8[np.ndarray, " n"], pos: Int64[np.ndarray, " m"], fields: list) -> np.ndarray:  # type: ignore[type-arg]
+    """Structured records at arbitrary byte offsets: one gather of their bytes, then a view."""
+    return gather_records(buf, pos, np.dtype(fields))
+
+
 def _parse_objects(
     buf: UInt8[np.ndarray, " n"],
     starts: Int64[np.ndarray, " m"],
@@ -168,14 +257,15 @@ def _parse_objects(
     ctx: ReadContext,
     locs: tuple[np.ndarray, np.ndarray],
 ) -> tuple[FrameTable, Int64[np.ndarray, " k"]]:
-    obj_type = _u(buf, starts + 12, 4)
-    version = _u(buf, starts + 6, 2)
-    header_size = _u(buf, starts + 4, 2)
-    obj_size = _u(buf, starts + 8, 4)
+    base = _records(buf, starts, _HDR_V1[:5])
+    obj_type = base["type"].astype(np.int64)
+    version = base["hver"].astype(np.int64)
     is_can = np.isin(obj_type, _CAN_TYPES) & ((version == 1) | (version == 2))
     ctx.report.skipped += int((~is_can).sum())
     s = starts[is_can]
-    obj_type, version, header_size, obj_size = obj_type[is_can], version[is_can], header_size[is_can], obj_size[is_can]
+    obj_type, version = obj_type[is_can], version[is_can]
+    header_size = base["hsize"][is_can].astype(np.int64)
+    obj_size = base["size"][is_can].astype(np.int64)
     d = s + np.where(version == 1, 32, 40)
     need = np.zeros(s.size, np.int64)
     for t, body in _BODY.items():
@@ -194,16 +284,9 @@ def _parse_objects(
             a[fits] for a in (s, d, obj_type, version, header_size, obj_size, container_loc)
         )
     k = s.size
-    flags = _u(buf, s + 16, 4)
-    ticks = _u(buf, s + 24, 8)
-    ten_us = flags == 1
-    big = ticks >= np.uint64(1 << 53)
-    ts = np.where(ten_us, ticks.astype(np.float64) / 1e5, ticks.astype(np.float64) / 1e9)
-    for i in np.flatnonzero(big):  # beyond float64's exact integers: python-can's Decimal path
-        factor = Decimal("1e-5") if ten_us[i] else Decimal("1e-9")
-        ts[i] = float(Decimal(int(ticks[i])) * factor)
-    ts = ts + start_time
-
+    width = 64 if bool(np.isin(obj_type, (CAN_FD_MESSAGE, CAN_FD_MESSAGE_64)).any()) else 8
+    ticks = np.zeros(k, np.uint64)
+    ten_us = np.zeros(k, bool)
     arb = np.zeros(k, np.int64)
     dlc = np.zeros(k, np.int64)
     length = np.zeros(k, np.int64)
@@ -212,60 +295,46 @@ def _parse_objects(
     is_remote = np.zeros(k, bool)
     is_rx = np.ones(k, bool)
     is_error = obj_type == CAN_ERROR_EXT
-    data_at = np.zeros(k, np.int64)
-    width = 8
+    data = np.zeros((k, width), np.uint8)
+    key = obj_type * 4 + version
+    for g in np.unique(key):
+        t, v = int(g) // 4, int(g) % 4
+        sel = slice(None) if key.size and (key == g).all() else np.flatnonzero(key == g)
+        rec = _records(buf, s[sel], (_HDR_V1 if v == 1 else _HDR_V2) + _BODIES[t])
+        ticks[sel] = rec["ticks"]
+        ten_us[sel] = rec["oflags"] == 1
+        arb[sel] = rec["id"]
+        dlc[sel] = rec["dlc"]
+        chan[sel] = rec["channel"]
+        if t in (CAN_MESSAGE, CAN_MESSAGE2, CAN_FD_MESSAGE):
+            is_remote[sel] = (rec["flags"] & 0x80) != 0
+            is_rx[sel] = (rec["flags"] & 0x01) == 0
+        if t in (CAN_MESSAGE, CAN_MESSAGE2, CAN_ERROR_EXT):
+            length[sel] = np.minimum(rec["dlc"], 8)
+            data[sel, :8] = rec["data"]
+        elif t == CAN_FD_MESSAGE:
+            length[sel] = rec["valid"]
+            is_fd[sel] = (rec["fd_flags"] & 0x1) != 0
+            data[sel] = rec["data"]
+        else:  # CAN_FD_MESSAGE_64: the data follow the fixed part, up to the object's end
+            fl = rec["fd_flags"]
+            length[sel] = rec["valid"]
+            is_remote[sel] = (fl & 0x0010) != 0
+            is_fd[sel] = (fl & 0x1000) != 0
+            is_rx[sel] = rec["dir"] == 0
+            ext_off = rec["ext_off"].astype(np.int64)
+            # python-can (issue 1905): bytes the object does not hold are zero
+            avail = np.where(ext_off > 0, ext_off, obj_size[sel]) - header_size[sel] - 40
+            avail = np.minimum(avail, s[sel] + obj_size[sel] - (d[sel] + 40))
+            raw = gather(buf, d[sel] + 40, 64, pad=0)
+            data[sel] = np.where(np.arange(64)[None, :] < avail[:, None], raw, 0)
 
-    m = (obj_type == CAN_MESSAGE) | (obj_type == CAN_MESSAGE2)
-    if m.any():
-        p = d[m]
-        chan[m] = _u(buf, p, 2)
-        fl = buf[p + 2]
-        dlc[m] = buf[p + 3]
-        arb[m] = _u(buf, p + 4, 4)
-        is_remote[m] = (fl & 0x80) != 0
-        is_rx[m] = (fl & 0x01) == 0
-        length[m] = np.minimum(dlc[m], 8)
-        data_at[m] = p + 8
-    m = is_error
-    if m.any():
-        p = d[m]
-        chan[m] = _u(buf, p, 2)
-        dlc[m] = buf[p + 10]
-        arb[m] = _u(buf, p + 16, 4)
-        length[m] = np.minimum(dlc[m], 8)
-        data_at[m] = p + 24
-    m = obj_type == CAN_FD_MESSAGE
-    if m.any():
-        p = d[m]
-        chan[m] = _u(buf, p, 2)
-        fl = buf[p + 2]
-        dlc[m] = buf[p + 3]
-        arb[m] = _u(buf, p + 4, 4)
-        fd_flags = buf[p + 13]
-        length[m] = buf[p + 14]
-        is_remote[m] = (fl & 0x80) != 0
-        is_rx[m] = (fl & 0x01) == 0
-        is_fd[m] = (fd_flags & 0x1) != 0
-        data_at[m] = p + 20
-        width = 64
-    m = obj_type == CAN_FD_MESSAGE_64
-    avail = np.full(k, 64, np.int64)
-    if m.any():
-        p = d[m]
-        chan[m] = buf[p]
-        dlc[m] = buf[p + 1]
-        length[m] = buf[p + 2]
-        arb[m] = _u(buf, p + 4, 4)
-        fd_flags = _u(buf, p + 12, 4)
-        direction = buf[p + 34]
-        ext_off = buf[p + 35].astype(np.int64)
-        is_remote[m] = (fd_flags & 0x0010) != 0
-        is_fd[m] = (fd_flags & 0x1000) != 0
-        is_rx[m] = direction == 0
-        data_at[m] = p + 40
-        # python-can (issue 1905): bytes beyond the object are zero
-        avail[m] = np.where(ext_off > 0, ext_off, obj_size[m]) - header_size[m] - 40
-        width = 64
+    big = ticks >= np.uint64(1 << 53)
+    ts = np.where(ten_us, ticks.astype(np.float64) / 1e5, ticks.astype(np.float64) / 1e9)
+    for i in np.flatnonzero(big):  # beyond float64's exact integers: python-can's Decimal path
+        factor = Decimal("1e-5") if ten_us[i] else Decimal("1e-9")
+        ts[i] = float(Decimal(int(ticks[i])) * factor)
+    ts = ts + start_time
 
     fd_like = (obj_type == CAN_FD_MESSAGE) | (obj_type == CAN_FD_MESSAGE_64)
     bad = (dlc > 15) | (length > np.where(fd_like, 64, 8)) | (chan > 32767)
@@ -278,29 +347,28 @@ def _parse_objects(
             count=int(bad.sum()),
             kind="object",
         )
-    # a remote frame carries no data (python-can drops it too)
+    # a remote frame carries no data (python-can drops it too); bytes past the length are zero
     length = np.where(is_remote, 0, length)
-    # payload: the first `length` bytes at data_at, but never past the batch's valid bytes
-    avail = np.minimum(avail, np.maximum(s + obj_size - data_at, 0))
-    col = np.arange(width)[None, :]
-    idx = np.minimum(data_at[:, None] + col, buf.size - 1)
-    take = (col < length[:, None]) & (col < avail[:, None])
-    data = np.where(take, buf[idx], 0).astype(np.uint8)
-    keep = ~bad
+    data = np.where(np.arange(width)[None, :] < length[:, None], data, 0).astype(np.uint8)
+    if bad.any():
+        keep = ~bad
+        ts, arb, dlc, length, data, chan = ts[keep], arb[keep], dlc[keep], length[keep], data[keep], chan[keep]
+        is_error, is_remote, is_fd, is_rx = is_error[keep], is_remote[keep], is_fd[keep], is_rx[keep]
+        container_loc = container_loc[keep]
     table = FrameTable(
-        timestamp=ts[keep],
-        arbitration_id=(arb[keep] & 0x1FFFFFFF).astype(np.uint32),
-        is_extended=(arb[keep] & 0x80000000) != 0,
-        dlc=dlc[keep].astype(np.uint8),
-        length=length[keep].astype(np.uint8),
-        data=data[keep],
-        channel=chan[keep].astype(np.int16),
-        is_error=is_error[keep],
-        is_remote=is_remote[keep],
-        is_fd=is_fd[keep],
-        is_rx=is_rx[keep],
+        timestamp=ts,
+        arbitration_id=(arb & 0x1FFFFFFF).astype(np.uint32),
+        is_extended=(arb & 0x80000000) != 0,
+        dlc=dlc.astype(np.uint8),
+        length=length.astype(np.uint8),
+        data=data,
+        channel=chan.astype(np.int16),
+        is_error=is_error,
+        is_remote=is_remote,
+        is_fd=is_fd,
+        is_rx=is_rx,
     )
-    return table, container_loc[keep]
+    return table, container_loc
 
 
 def read_chunks(stream: BinaryIO, ctx: ReadContext) -> Iterator[tuple[FrameTable, Int64[np.ndarray, " n"]]]:
@@ -344,80 +412,104 @@ def read_chunks(stream: BinaryIO, ctx: ReadContext) -> Iterator[tuple[FrameTable
         if final and walker.tail.strip(b"\0"):
             ctx.truncated(f"byte offset {walker.tail_loc} (log container): the last object is incomplete")
 
-    while True:
-        base = stream.read(OBJ_BASE.size)
-        if not base:
-            break
-        if len(base) < OBJ_BASE.size:
-            ctx.truncated(f"byte offset {offset}: the file ends inside an object header")
-            break
-        sig, _hsize, _hver, obj_size, obj_type = OBJ_BASE.unpack(base)
-        if sig != b"LOBJ" or obj_size < OBJ_BASE.size:
-            ctx.bad(f"byte offset {offset}", "no object header (LOBJ) at the top level", kind="object")
-            # resynchronise on the next top-level LOBJ
-            found = _seek_lobj(stream, base)
-            if found is None:
+    pushback = b""
+
+    def read(size: int) -> bytes:
+        nonlocal pushback
+        if not pushback:
+            return stream.read(size)
+        out, pushback = pushback[:size], pushback[size:]
+        return out + stream.read(size - len(out)) if len(out) < size else out
+
+    pending: list[tuple[int, int, bytes]] = []  # (file offset, method, compressed payload)
+    pending_bytes = 0
+
+    def process(pool: ThreadPoolExecutor) -> Iterator[tuple[FrameTable, Int64[np.ndarray, " n"]]]:
+        nonlocal pending, pending_bytes, batch
+        # zlib releases the GIL: the containers of a batch inflate on both cores
+        results = list(pool.map(_inflate, [(m, p) for _, m, p in pending]))
+        for (off, _m, _p), (raw, err) in zip(pending, results, strict=True):
+            if err is not None:
+                yield from flush(final=False)
+                ctx.bad(f"byte offset {off} (log container)", err, kind="object")
+                walker.tail = b""
+                walker.resync = True
+                continue
+            if raw:
+                part_offsets.append(batch)
+                part_locs.append(off)
+                parts.append(raw)
+                batch += len(raw)
+        pending, pending_bytes = [], 0
+        yield from flush(final=False)
+
+    with ThreadPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1))) as pool:
+        while True:
+            base = read(OBJ_BASE.size)
+            if not base:
                 break
-            offset += found
-            continue
-        body = stream.read(obj_size - OBJ_BASE.size)
-        complete = len(body) == obj_size - OBJ_BASE.size
-        pad = stream.read(obj_size % 4)
-        ctx.bytes_read += len(base) + len(body) + len(pad)
-        if not complete:
-            ctx.truncated(
-                f"byte offset {offset}: the file ends inside an object ({len(body) + 16} of {obj_size} bytes)"
-            )
-        if obj_type != LOG_CONTAINER:
-            ctx.report.skipped += 1
+            if len(base) < OBJ_BASE.size:
+                ctx.truncated(f"byte offset {offset}: the file ends inside an object header")
+                break
+            sig, _hsize, _hver, obj_size, obj_type = OBJ_BASE.unpack(base)
+            if sig != b"LOBJ" or obj_size < OBJ_BASE.size:
+                ctx.bad(f"byte offset {offset}", "no object header (LOBJ) at the top level", kind="object")
+                # resynchronise on the next top-level LOBJ
+                found = _seek_lobj(read, base)
+                if found is None:
+                    break
+                skipped, pushback = found
+                offset += skipped
+                continue
+            body = read(obj_size - OBJ_BASE.size)
+            complete = len(body) == obj_size - OBJ_BASE.size
+            pad = read(obj_size % 4)
+            ctx.bytes_read += len(base) + len(body) + len(pad)
+            if not complete:
+                ctx.truncated(
+                    f"byte offset {offset}: the file ends inside an object ({len(body) + 16} of {obj_size} bytes)"
+                )
+            if obj_type != LOG_CONTAINER:
+                ctx.report.skipped += 1
+            elif len(body) >= LOG_CONTAINER_HDR.size:
+                method, usize = LOG_CONTAINER_HDR.unpack_from(body)
+                pending.append((offset, method, body[LOG_CONTAINER_HDR.size :]))
+                pending_bytes += usize
+                if pending_bytes >= BATCH_BYTES:
+                    yield from process(pool)
             offset += obj_size + obj_size % 4
             if not complete:
                 break
-            continue
-        if len(body) < LOG_CONTAINER_HDR.size:
-            offset += obj_size + obj_size % 4
-            break
-        method, _usize = LOG_CONTAINER_HDR.unpack_from(body)
-        payload = body[LOG_CONTAINER_HDR.size :]
-        try:
-            if method == 0:
-                raw = payload
-            elif method == 2:
-                raw = zlib.decompressobj().decompress(payload)
-            else:
-                ctx.bad(f"byte offset {offset}", f"unknown compression method {method}", kind="object")
-                raw = b""
-        except zlib.error as exc:
-            ctx.bad(f"byte offset {offset} (log container)", f"compressed data is corrupt ({exc})", kind="object")
-            raw = b""
-            walker.tail = b""
-            walker.resync = True
-        if raw:
-            part_offsets.append(batch)
-            part_locs.append(offset)
-            parts.append(raw)
-            batch += len(raw)
-        offset += obj_size + obj_size % 4
-        if batch >= BATCH_BYTES:
-            yield from flush(final=False)
-        if not complete:
-            break
+        yield from process(pool)
     yield from flush(final=True)
 
 
-def _seek_lobj(stream: BinaryIO, already: bytes) -> int | None:
-    """Skip to the next b"LOBJ" (leaving the stream just after its 16-byte header is *not* done:
-    the stream is positioned at the signature's start by re-reading); the bytes skipped, or None."""
+def _inflate(job: tuple[int, bytes]) -> tuple[bytes, str | None]:
+    """A container's bytes, or an error message."""
+    method, payload = job
+    if method == 0:
+        return payload, None
+    if method != 2:
+        return b"", f"unknown compression method {method}"
+    try:
+        return zlib.decompressobj().decompress(payload), None
+    except zlib.error as exc:
+        return b"", f"compressed data is corrupt ({exc})"
+
+
+def _seek_lobj(read: Callable[[int], bytes], already: bytes) -> tuple[int, bytes] | None:
+    """Find the next b"LOBJ": the bytes skipped and the bytes read from it on (to read again), or None."""
     skipped = 0
     window = already
+    first = True
     while True:
-        k = window.find(b"LOBJ", 1 if skipped == 0 else 0)
+        k = window.find(b"LOBJ", 1 if first else 0)
+        first = False
         if k >= 0:
-            rest = window[k:]
-            # put the remainder back by seeking (gzip and plain files both support relative seeks)
-            stream.seek(-len(rest), 1)
-            return skipped + k
-        skipped += max(len(window) - 3, 0)
-        window = window[-3:] + stream.read(1 << 20)
-        if len(window) <= 3:
+            return skipped + k, window[k:]
+        keep = window[-3:] if len(window) >= 3 else window
+        skipped += len(window) - len(keep)
+        more = read(1 << 20)
+        if not more:
             return None
+        window = keep + more
