@@ -89,10 +89,29 @@ def _safe_id(name: str) -> str:
 
 
 def _is_log(p: Path) -> bool:
+    """A file a folder scan maps: a log suffix; a CSV only when its header is a CAN log's (not a WFT sidecar)."""
     name = p.name.lower()
     if name.endswith(".gz"):
         name = name[:-3]
-    return p.is_file() and Path(name).suffix in LOG_SUFFIXES
+    suffix = Path(name).suffix
+    if not p.is_file() or suffix not in LOG_SUFFIXES:
+        return False
+    if suffix != ".csv":
+        return True
+    from jaxcvt.can.readers import sniff_format
+
+    try:
+        if p.name.lower().endswith(".gz"):
+            import gzip
+
+            with gzip.open(p, "rb") as f:
+                head = f.read(4096)
+        else:
+            with open(p, "rb") as f:
+                head = f.read(4096)
+    except (OSError, EOFError):
+        return True  # unreadable: let the mapping report it
+    return sniff_format(head) in ("csv", "j1939csv")
 
 
 def _expand(item: str, base: Path | None = None) -> list[Path]:
@@ -117,7 +136,9 @@ def discover_logs(
 ) -> list[tuple[Path, str, str]]:
     """``(log, machine id, parameter file)`` for every log, sorted and without duplicates.
 
-    Without ``machines_csv`` the machine id is the name of the log's folder. A machines CSV has
+    Without ``machines_csv`` the machine id is the name of the log's folder. A folder is searched
+    recursively for log suffixes; a ``.csv`` found there is taken only when its header is a CAN
+    log's (a simulator's ``.wft.csv`` sidecar is not a log). A file named directly is always taken. A machines CSV has
     the header ``path,machine[,params]``: each ``path`` (file, folder or glob, relative to the
     CSV's folder) belongs to ``machine`` and uses ``params`` (default: ``default_params``).
     """
