@@ -270,3 +270,18 @@ def test_report_summary_mentions_the_damage(logs: dict[str, Path], tmp_path: Pat
     text = rep.summary()
     assert "bad lines left out: 2" in text and "line 4" in text
     assert rep.damaged
+
+
+def test_blf_garbage_between_containers_resynchronises(tmp_path: Path) -> None:
+    msgs = random_messages(20000, seed=12, fd=False, remote=False, errors=False)
+    path = _write(tmp_path / "many.blf", can.BLFWriter, msgs)
+    data = path.read_bytes()
+    second = data.index(b"LOBJ", data.index(b"LOBJ", 144) + 16)
+    bad = tmp_path / "garbage.blf"
+    bad.write_bytes(data[:second] + b"\x13garbage between containers\x00" * 3 + data[second:])
+    with pytest.raises(LogFormatError, match=f"byte offset {second}: no object header"):
+        read_log(bad)
+    rep = ReadReport()
+    table = read_log(bad, skip_bad=True, report=rep)
+    assert rep.bad_objects == 1
+    assert table.equals(read_log(path))

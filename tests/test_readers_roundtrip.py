@@ -145,3 +145,69 @@ def _without_time(t: FrameTable) -> FrameTable:
     cols = {k: getattr(t, k) for k in FRAME_COLUMNS}
     cols["timestamp"] = np.zeros(len(t))
     return FrameTable(**cols)
+
+
+def _blf_object(obj_type: int, body: bytes, ticks: int, version: int = 1, flags: int = 2) -> bytes:
+    import struct
+
+    fmt = "<LHHQ" if version == 1 else "<LBxHQ8x"  # object header v1 / v2
+    header = struct.pack(fmt, flags, 0, 0, ticks)
+    size = 16 + len(header) + len(body)
+    obj = struct.pack("<4sHHLL", b"LOBJ", 16 + len(header), version, size, obj_type) + header + body
+    return obj + b"\0" * (len(body) % 4)
+
+
+def test_blf_with_every_object_kind_identical_to_python_can(tmp_path: Path) -> None:
+    """Hand-built BLF: CAN_MESSAGE2, CAN_FD_MESSAGE_64 (short data too), v2 headers, 10 us ticks,
+    an error frame, an unknown object type and objects split across containers."""
+    import struct
+    import zlib
+
+    rng = np.random.default_rng(4)
+    objects = []
+    t = 1_000_000
+    for i in range(600):
+        t += 10_000 * int(rng.integers(1, 50))  # ns, on the 10 us grid of the error frames
+        kind = i % 6
+        ident = int(rng.integers(0, 1 << 29)) | 0x80000000
+        if kind == 0:
+            body = struct.pack("<HBBL8s", 1, 0, 8, ident, rng.bytes(8)) + b"\0" * 8  # CAN_MESSAGE2 extras
+            objects.append(_blf_object(86, body, t))
+        elif kind == 1:
+            size = int(rng.choice([8, 12, 32, 64]))
+            dlc = {8: 8, 12: 9, 32: 13, 64: 15}[size]
+            fixed = struct.pack("<BBBBLLLLLLLHBBL", 2, dlc, size, 0, ident, 0, 0x1000 | 0x2000, 0, 0, 0, 0, 0, 1, 0, 0)
+            objects.append(_blf_object(101, fixed + rng.bytes(size), t, version=2))
+        elif kind == 2:
+            # FD64 whose data field is shorter than its valid bytes (python-can pads with zeros)
+            fixed = struct.pack("<BBBBLLLLLLLHBBL", 1, 10, 16, 0, ident, 0, 0x1000, 0, 0, 0, 0, 0, 0, 0, 0)
+            objects.append(_blf_object(101, fixed + rng.bytes(8), t))
+        elif kind == 3:
+            body = struct.pack("<HHLBBBxLLH2x8s", 1, 0, 0, 0, 0, 4, 0, ident, 0, rng.bytes(8))
+            objects.append(_blf_object(73, body, t // 10_000, flags=1))  # 10 us ticks
+        elif kind == 4:
+            objects.append(_blf_object(96, rng.bytes(40), t))  # GLOBAL_MARKER-like: skipped
+        else:
+            body = struct.pack("<HBBL8s", 2, 0x80 if i % 12 == 5 else 0x01, 5, ident & 0x7FF, rng.bytes(8))
+            objects.append(_blf_object(1, body, t))
+    stream = b"".join(objects)
+    containers = []
+    for k in range(0, len(stream), 1000):  # containers cut through objects
+        raw = stream[k : k + 1000]
+        data = zlib.compress(raw)
+        size = 16 + 16 + len(data)
+        containers.append(struct.pack("<4sHHLL", b"LOBJ", 16, 1, size, 10) + struct.pack("<H6xL4x", 2, len(raw)) + data)
+        containers[-1] += b"\0" * (size % 4)
+    systime = (2024, 3, 1, 14, 12, 30, 45, 500)
+    header = struct.pack(
+        "<4sLBBBBBBBBQQLL8H8H", b"LOGG", 144, 5, 2, 6, 1, 4, 2, 0, 0, 0, 0, len(objects), 0, *systime, *systime
+    )
+    path = tmp_path / "kinds.blf"
+    path.write_bytes(header + b"\0" * (144 - len(header)) + b"".join(containers))
+    rep = ReadReport()
+    ours = read_log(path, report=rep)
+    ref = python_can_frames(path, fmt="blf")
+    assert len(ours) == 500 and rep.skipped == 100
+    assert ours.equals(ref)
+    assert ours.is_fd.sum() == 200 and ours.is_error.sum() == 100 and ours.is_remote.any()
+    assert ours.timestamp[0] > 1.7e9  # the header's start time is added

@@ -227,12 +227,14 @@ def _check_time(ctx: ReadContext, chunks: Iterator[tuple[FrameTable, Int64[np.nd
         if back.any():
             idx = np.flatnonzero(back)
             i = int(idx[0])
-            what = f"time runs backwards ({ts[i]!r} s after {prev[i]!r} s)"
+            what = f"time runs backwards ({float(ts[i])!r} s after {float(prev[i])!r} s)"
             if not ctx.skip_bad:
                 raise ctx.error(_where(ctx, int(loc[i])), what)
             rep.backwards_time += idx.size
             for j in idx[: max(0, MAX_LOCATIONS - len(rep.backwards_locations))]:
-                rep.backwards_locations.append(f"{_where(ctx, int(loc[j]))}: {ts[j]!r} s after {prev[j]!r} s")
+                rep.backwards_locations.append(
+                    f"{_where(ctx, int(loc[j]))}: {float(ts[j])!r} s after {float(prev[j])!r} s"
+                )
             table = table.take(~back)
         yield table
 
