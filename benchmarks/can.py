@@ -12,7 +12,8 @@ all, as on a real tractor bus). Then, on the same file, in one run:
   with ``decode_choices=False`` (its faster mode), one run;
 * ``speedup``: their ratio.
 
-``decode_only_frames_per_s`` is the decoder alone on an in-memory frame table (no file reading).
+``decode_only_frames_per_s`` is the decoder alone on an in-memory frame table (no file reading);
+``read_only_frames_per_s`` (per format) the reader alone, one run: the split shows which side limits.
 Sizes: 1,000,000 frames per format (``--quick``: 60,000).
 """
 
@@ -140,6 +141,7 @@ def baseline(path: Path, dbc_path: Path) -> int:
 def run(quick: bool) -> dict:
     from jaxcvt.can.dbc import DEFAULT_DBC_PATH, load_plan
     from jaxcvt.can.decode import decode_frames, decode_log
+    from jaxcvt.can.readers import iter_log
 
     n_frames = 60_000 if quick else 1_000_000
     repeat = 1 if quick else 3
@@ -166,6 +168,9 @@ def run(quick: bool) -> dict:
                 out["formats"][fmt] = {"status": f"reader not available: {exc}"}
                 path.unlink()
                 continue
+            t0 = time.perf_counter()
+            n_read = sum(len(chunk) for chunk in iter_log(path))
+            result["read_only_frames_per_s"] = n_read / (time.perf_counter() - t0)
             decoded = holder["decoded"]
             t0 = time.perf_counter()
             n_base = baseline(path, DEFAULT_DBC_PATH)

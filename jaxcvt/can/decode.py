@@ -679,12 +679,17 @@ def decode_log(
     fmt: str | None = None,
     report: Any = None,
     chunk_frames: int = 1_000_000,
+    progress: bool = False,
 ) -> DecodedLog:
-    """Read a log in chunks (:func:`jaxcvt.can.readers.iter_log`) and decode it."""
+    """Read a log in chunks (:func:`jaxcvt.can.readers.iter_log`) and decode it (``progress``: a tqdm bar)."""
+    from tqdm import tqdm
+
     from jaxcvt.can.readers import iter_log
 
     can_config = params.can if params is not None else None
     decoder = Decoder(dbc, can_config)
-    for chunk in iter_log(path, fmt=fmt, skip_bad=skip_bad, chunk_frames=chunk_frames, report=report):
-        decoder.feed(chunk, return_new=False)
+    with tqdm(desc=f"decode {Path(path).name}", unit=" frames", unit_scale=True, disable=not progress) as bar:
+        for chunk in iter_log(path, fmt=fmt, skip_bad=skip_bad, chunk_frames=chunk_frames, report=report):
+            decoder.feed(chunk, return_new=False)
+            bar.update(len(chunk))
     return decoder.finish()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +38,15 @@ def handler(args: argparse.Namespace) -> int:
 
     params = load_params(args.params)
     report = ReadReport()
-    decoded = decode_log(args.log, dbc=args.dbc, params=params, skip_bad=args.skip_bad, fmt=args.fmt, report=report)
+    decoded = decode_log(
+        args.log,
+        dbc=args.dbc,
+        params=params,
+        skip_bad=args.skip_bad,
+        fmt=args.fmt,
+        report=report,
+        progress=sys.stderr.isatty(),
+    )
     print(report.summary())
     print(decoded.summary(gap_max=params.prep.gap_max))
     meta: dict[str, Any] = {
