@@ -299,7 +299,7 @@ class Can:
     """CAN decoding (:mod:`jaxcvt.can.decode`, docs/can.md): which source address feeds each signal, TP caps.
 
     Several ECUs may send the same PGN; their samples are kept apart, and these keys say which source a
-    signal is taken from by default. -1 means: the source that sent that signal most often (reported).
+    signal is taken from by default. -1 means: the source with the most valid samples of that signal (reported).
     """
 
     engine_source: int = param(default=0, lo=-1, hi=253, doc="source of EEC1, EEC3, EC1, LFE1, ET1, fuel temp")

@@ -374,11 +374,13 @@ class DecodedLog:
     def get(self, spn: int, source_address: int | None = None) -> SignalSeries | None:
         """The series of ``spn`` from ``source_address`` (None: the configured source; -1: the busiest).
 
+        "The busiest" is the source with the most valid (finite) samples; ties go to the lowest address.
+
         Returns None when that source did not send the SPN (``sources(spn)`` lists who did).
         """
         sa = self.default_source(spn) if source_address is None else source_address
         if sa == -1:
-            candidates = [(len(s), -k[1]) for k, s in self.series.items() if k[0] == spn]
+            candidates = [(int(np.isfinite(s.value).sum()), -k[1]) for k, s in self.series.items() if k[0] == spn]
             if not candidates:
                 return None
             sa = -max(candidates)[1]
