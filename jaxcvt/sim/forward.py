@@ -392,6 +392,10 @@ def forward(
             Vg = V_th[redo] * (1 - s_new)
             F = eta_te(s_new, four_wd[redo], params) * P_axle[redo] / np.maximum(Vg, 1e-6)
         slip[redo], V_grd[redo], F_d[redo] = s_new, Vg, F
+    # everywhere else the solver met the request within its tolerance: the truth takes Eq. (5) of the
+    # solved state, so that force, speeds and pinion torque agree exactly
+    keep = moving & ~redo
+    F_d[keep] = eta_te(slip[keep], four_wd[keep], params) * P_axle[keep] / np.maximum(V_grd[keep], 1e-6)
     F_brake = np.where(brake_flag & moving, np.maximum(F_d - F_req, 0.0), 0.0)
 
     # --- engine side, J1939 quantities and fuel

@@ -26,6 +26,7 @@ route back and forth and is cut).
 
 from __future__ import annotations
 
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -103,7 +104,7 @@ class Implement:
 #: Maschio Unico XL plough: 2.0 m, 0.25 m (seed section 2.1.1); D497 mouldboard A = 652, C = 5.1.
 PLOUGH = Implement(A=652.0, C=5.1, units=2.0, depth_cm=25.0, F_i=1.75, sigma_rel=0.08, load_transfer=0.25)
 #: Maschio Artiglio subsoiler: 7 anchors, 0.50 m (seed section 2.1.1); D497 subsoiler A = 226, C = 1.8.
-SUBSOILER = Implement(A=226.0, C=1.8, units=7.0, depth_cm=50.0, F_i=0.85, sigma_rel=0.08, load_transfer=0.25)
+SUBSOILER = Implement(A=226.0, C=1.8, units=7.0, depth_cm=50.0, F_i=0.85, sigma_rel=0.07, load_transfer=0.25)
 
 
 @dataclass(frozen=True, eq=False)
@@ -292,7 +293,7 @@ def _transport(rng: np.random.Generator, setup: Setup, params: Params, reverse: 
     heading = np.mod(heading + turns * np.where(rng.random() < 0.5, 1, -1), 2 * np.pi)
     grade = 0.0007 + 0.008 * _noise(rng, n, 0.0, 0.005)  # seed: 0.07 % mean gradient; bridges and dips
     # road unevenness and tyre hop: a small force fluctuation while rolling (seed: RT force rates ~3 kN/s)
-    F_road = 0.012 * setup.mass * G_ACC * _noise(rng, n, 0.2, 1.5) * np.minimum(V / 2.0, 1.0)
+    F_road = 0.007 * setup.mass * G_ACC * _noise(rng, n, 0.2, 1.5) * np.minimum(V / 2.0, 1.0)
     return _Seg(V, F_road, 2, False, np.zeros(n, bool), np.zeros(n), heading, grade, 0.0, True)
 
 
@@ -439,7 +440,7 @@ def make_mission(name: str, params: Params, *, minutes: float | None = None, see
         raise JaxcvtError(f"--minutes must be in (0, 1440], got {minutes}")
     builder, setup_name = _BUILDERS[name]
     setup = SETUPS[setup_name]
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng([seed, zlib.crc32(name.encode())])  # missions differ for one seed
     segs = builder(rng, params, minutes)
     cat = lambda attr: np.concatenate([getattr(s, attr) for s in segs])  # noqa: E731
     rep = lambda f: np.concatenate([np.full(s.V.size, f(s)) for s in segs])  # noqa: E731

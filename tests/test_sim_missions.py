@@ -1,0 +1,96 @@
+"""Missions: seeded, the right drive/PTO/mode states, kinematics consistent with the slip model."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from jaxcvt.config import load_params
+from jaxcvt.errors import JaxcvtError
+from jaxcvt.sim.missions import FS, MISSIONS, MODES, SETUPS, make_mission
+from jaxcvt.sim.soil import brixius_net_traction, net_traction_peak, slip_from_force
+
+
+@pytest.fixture(scope="module")
+def params():
+    return load_params()
+
+
+def test_every_mission_builds_and_is_seeded(params):
+    for name in MISSIONS:
+        a = make_mission(name, params, minutes=1.0, seed=4)
+        b = make_mission(name, params, minutes=1.0, seed=4)
+        assert len(a) == int(60 * FS), name
+        assert np.array_equal(a.time, np.arange(len(a)) / FS)
+        for col in ("V_th", "V_grd", "F_d", "slip", "heading", "grade"):
+            assert np.array_equal(getattr(a, col), getattr(b, col)), (name, col)
+        assert np.all(np.isfinite(a.F_d)) and np.all(a.V_th >= 0) and np.all(a.V_grd >= 0)
+    c = make_mission("FT1", params, minutes=1.0, seed=5)
+    assert not np.array_equal(c.F_d, make_mission("FT1", params, minutes=1.0, seed=4).F_d)
+
+
+def test_drive_pto_and_modes_per_mission(params):
+    for name in ("RT1", "RT2", "RT3"):
+        m = make_mission(name, params, minutes=3.0, seed=1)
+        assert not m.four_wd.any() and not m.pto.any()
+        assert set(np.unique(m.mode)) == {MODES.index("transport")}
+        assert m.mass[0] == SETUPS[name].mass
+        assert m.V_th.max() * 3.6 > 25.0  # the route leaves town
+    for name in ("FD1", "FD2", "FD3", "FT1", "FT2", "headland"):
+        m = make_mission(name, params, minutes=3.0, seed=1)
+        assert m.four_wd.all() and not m.pto.any(), name
+    idle = make_mission("idle", params, minutes=2.0, seed=1)
+    assert np.all(idle.V_th == 0) and 0.2 < idle.pto.mean() < 0.5
+    day = make_mission("day", params, seed=1)
+    assert set(np.unique(day.mode)) == set(range(len(MODES)))
+    assert day.four_wd.any() and (~day.four_wd).any() and day.pto.any()
+    assert not (day.pto & (day.V_th > 0)).any()  # the PTO job is stationary
+    assert 19.0 < len(day) / FS / 60 < 22.0
+
+
+def test_ft_passes_at_the_seed_speeds(params):
+    m = make_mission("FT1", params, seed=2)
+    passes = m.mode == MODES.index("field_pass")
+    speeds = np.round(m.V_th[passes] * 3.6)
+    for v in (5, 6, 7, 8):
+        assert np.mean(speeds == v) > 0.15
+    m2 = make_mission("FT2", params, seed=2)
+    s2 = np.round(m2.V_th[m2.mode == 0] * 3.6)
+    assert set(np.unique(s2[s2 > 0])) >= {5.0, 6.0, 7.0}
+
+
+def test_slip_and_speeds_follow_the_soil_model(params):
+    m = make_mission("FT2", params, minutes=3.0, seed=3)
+    moving = m.V_th > 0
+    np.testing.assert_allclose(m.V_grd[moving], m.V_th[moving] * (1 - m.slip[moving]), rtol=1e-12)
+    field = moving & m.four_wd & ~m.reduced & (m.F_d > 0)
+    nt = brixius_net_traction(m.slip[field], params.traction.Bn)
+    np.testing.assert_allclose(nt * m.W_driven[field], m.F_d[field], rtol=1e-6, atol=1.0)
+    # field passes: the seed's slip band (5-11 % in Appendix B; heavier subsoiling a little above)
+    fp = m.mode == 0
+    assert 0.04 < np.median(m.slip[fp & moving]) < 0.16
+    road = make_mission("RT2", params, minutes=3.0, seed=3)
+    assert np.abs(road.slip).max() < 0.05  # seed: road slip below 0.02 (peaks at hard acceleration)
+
+
+def test_slip_from_force_inverts_brixius_and_flags_the_peak(params):
+    Bn = params.traction.Bn
+    s_peak, nt_peak = net_traction_peak(Bn)
+    s = np.linspace(0.0, s_peak * 0.999, 50)
+    W = np.full(s.size, 150e3)
+    F = brixius_net_traction(s, Bn) * W
+    got, over = slip_from_force(F, W, np.ones(s.size, bool), params)
+    np.testing.assert_allclose(got, s, atol=1e-9)
+    assert not over.any()
+    got, over = slip_from_force(np.array([1.05 * nt_peak * 150e3]), np.array([150e3]), np.array([True]), params)
+    assert over[0] and got[0] == pytest.approx(s_peak, abs=1e-6)  # NT is flat at its peak
+    # 2WD road: linear slip stiffness
+    got, over = slip_from_force(np.array([3000.0]), np.array([100e3]), np.array([False]), params)
+    assert got[0] == pytest.approx(0.03 / params.traction.k_slip_road) and not over[0]
+
+
+def test_bad_requests_are_clear_errors(params):
+    with pytest.raises(JaxcvtError, match="unknown mission 'RT9'"):
+        make_mission("RT9", params)
+    with pytest.raises(JaxcvtError, match="--minutes"):
+        make_mission("RT1", params, minutes=-1)
