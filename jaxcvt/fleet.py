@@ -54,6 +54,7 @@ __all__ = [
     "discover_logs",
     "process_file",
     "run_fleet",
+    "start_client",
 ]
 
 #: Columns of ``manifest.csv`` (the first seven are the issue's).
@@ -260,7 +261,14 @@ def process_file(task: FileTask) -> dict[str, Any]:
 
         write_json_atomic(sidecar, {"sha256": sha, "params_sha256": params.text_sha256, "row": row,
                                     "samples_files": files})
-    return {**row, "reused": False, "seconds": time.perf_counter() - t0}
+    return {**row, "reused": False, "seconds": time.perf_counter() - t0, "peak_rss_mb": _peak_rss_mb()}
+
+
+def _peak_rss_mb() -> float:
+    """This process's peak resident memory so far, MiB (Linux ru_maxrss is in KiB)."""
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def _map_file(task: FileTask, sha: str, params: Any, table: Any, consts: Any,
@@ -380,7 +388,8 @@ def _write_manifest(out: Path, rows: Iterable[dict[str, Any]]) -> None:
     write_text_atomic(out / "manifest.csv", buf.getvalue())
 
 
-def _start_client(scheduler: str | None, workers: int | None, memory_limit: str | None) -> tuple[Any, Any]:
+def start_client(scheduler: str | None, workers: int | None, memory_limit: str | None) -> tuple[Any, Any]:
+    """A Dask client: to ``scheduler``, or to a new LocalCluster of ``workers`` spawned processes (and the cluster)."""
     import dask
     from dask.distributed import Client, LocalCluster
 
@@ -422,8 +431,13 @@ def run_fleet(
     progress: bool = True,
     memory_limit: str | None = None,
     echo: Callable[[str], None] | None = None,
+    client: Any = None,
 ) -> FleetResult:
-    """Map every log of ``inputs`` into ``out`` (see the module docstring); the exit code is in the result."""
+    """Map every log of ``inputs`` into ``out`` (see the module docstring); the exit code is in the result.
+
+    ``client``: a connected ``dask.distributed.Client`` to use instead of starting one (the caller
+    keeps and closes it; the benchmark uses this to time warm workers).
+    """
     from tqdm.auto import tqdm
 
     from jaxcvt.analysis.maps import Aggregate, map_edges, merge_all, write_maps_h5
@@ -466,12 +480,13 @@ def run_fleet(
         _write_manifest(out, rows.values())
 
     n_workers = 0
-    if len(tasks) == 1 and not scheduler:
+    if len(tasks) == 1 and not scheduler and client is None:
         done(process_file(tasks[0]))
     else:
         from dask.distributed import as_completed
 
-        client, cluster = _start_client(scheduler, workers, memory_limit)
+        own = client is None
+        client, cluster = start_client(scheduler, workers, memory_limit) if own else (client, None)
         try:
             n_workers = len(client.scheduler_info()["workers"])
             futures = {client.submit(process_file, t, key=f"map-{i}-{Path(t.path).name}", pure=False): t
@@ -484,7 +499,8 @@ def run_fleet(
                     done({**_row(t, "", "failed", f"{t.path}: the worker was lost ({type(exc).__name__}: {exc})"),
                           "reused": False, "seconds": 0.0})
         finally:
-            client.close()
+            if own:
+                client.close()
             if cluster is not None:
                 cluster.close()
     bar.close()
@@ -520,6 +536,7 @@ def run_fleet(
         "files": len(tasks), "workers": n_workers, "reused": sum(bool(r.get("reused")) for r in rows.values()),
         "map_s": t_mapped - t_map, "total_s": time.perf_counter() - t_start,
         "file_seconds": {r["file"]: r.get("seconds", 0.0) for r in rows.values()},
+        "peak_rss_mb": max((float(r.get("peak_rss_mb") or 0.0) for r in rows.values()), default=0.0),
     }
     write_json_atomic(out / "run.json", {"inputs": list(inputs), "exit_code": exit_code, "timing": timing,
                                          "tasks": [asdict(t) for t in tasks]})
