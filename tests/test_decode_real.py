@@ -163,3 +163,45 @@ def test_chunked_decoding_equals_whole(can_data: Path, decoded: dict) -> None:
         np.testing.assert_array_equal(dec.series[k].time, s.time)
         np.testing.assert_array_equal(dec.series[k].value, s.value)
     assert dec.stats.tp.as_dict() == whole.stats.tp.as_dict()
+
+
+def _reference_all_signals(msgs: list[tuple[float, int, bytes]]) -> dict[tuple[int, int], list[float]]:
+    """Every SPN of every 8-byte DBC message, per frame with cantools and the J1939-71 rules written out."""
+    db = cantools.database.load_file(str(DEFAULT_DBC_PATH))
+    by_pgn = {_pgn(m.frame_id): m for m in db.messages if m.length == 8}
+    si = {"rpm": "rpm", "km/h": "km/h", "l/h": "l/h", "degC": "degC"}
+    out: dict[tuple[int, int], list[float]] = {}
+    for _, can_id, data in msgs:
+        msg = by_pgn.get(_pgn(can_id))
+        if msg is None:
+            continue
+        raw = msg.decode(data, decode_choices=False, scaling=False)
+        for sig in msg.signals:
+            r = raw[sig.name]
+            n = sig.length
+            value = float(r) * sig.scale + sig.offset
+            missing = False
+            if n % 8 == 0:
+                top = r >> (n - 8)
+                missing = top >= (0xFC if sig.spn == 2978 else 0xFB)
+            elif n >= 2:
+                named_state = (
+                    sig.choices is not None and (2**n - 2) in sig.choices and "error" not in str(sig.choices[2**n - 2])
+                )
+                missing = r == 2**n - 1 or (r == 2**n - 2 and not named_state)
+            in_range = sig.minimum - 1e-6 <= value <= sig.maximum + 1e-6 or (sig.spn == 2978 and r == 0xFB)
+            v = float("nan") if missing or not in_range else value
+            if sig.unit in si and v == v:
+                v = units.from_unit(v, si[sig.unit])
+            out.setdefault((sig.spn, can_id & 0xFF), []).append(v)
+    return out
+
+
+@pytest.mark.parametrize("log", LOGS)
+def test_every_single_frame_spn_equals_per_frame_reference(can_data: Path, decoded: dict, log: str) -> None:
+    ref = _reference_all_signals(_reference_messages(can_data / log))
+    dec = decoded[log]
+    single = {k: s for k, s in dec.series.items() if s.pgn != 65251}
+    assert sorted(single) == sorted(ref)
+    for key, values in ref.items():
+        np.testing.assert_array_equal(single[key].value, np.array(values), err_msg=f"{log}: SPN/SA {key}")
