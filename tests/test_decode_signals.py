@@ -278,3 +278,21 @@ BO_ 2566844928 LFE1X: 8 Vector__XXX
     assert "without cantools' strict checks" in plan.unsupported[0] and "overlap.dbc" in plan.unsupported[0]
     dec = decode_frames(frames([(0.0, LFE1, 0, (400).to_bytes(2, "little") + b"\x00" * 6)]), dbc=p)
     assert dec.unnamed[("LFE1X.A", 0)].value[0] == pytest.approx(20.0 / 3.6e6)
+
+
+def test_fd_width_tables_standard_and_error_frames() -> None:
+    base = frames([(0.0, EEC1, 0, eec1(8000, 150)), (0.1, EEC1, 0, eec1(16000, 150)), (0.2, EEC1, 0, eec1(8, 150))])
+    wide = np.zeros((3, 64), dtype=np.uint8)
+    wide[:, :8] = base.data
+    ft = FrameTable.from_columns(
+        timestamp=base.timestamp,
+        arbitration_id=np.array([base.arbitration_id[0], base.arbitration_id[1], 0x123], dtype=np.uint32),
+        data=wide,
+        dlc=[8, 8, 8],
+        is_extended=[True, True, False],
+        is_error=[False, True, False],
+    )
+    dec = decode_frames(ft)
+    np.testing.assert_array_equal(dec.get(190).value, [units.rpm_to_rad_s(1000.0)])
+    assert dec.stats.frames_error_or_remote == 1 and dec.stats.frames_standard == 1
+    assert dec.stats.frames_decoded == 1
