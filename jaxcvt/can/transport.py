@@ -22,8 +22,9 @@ Bounded under flooding: at most ``max_sessions`` sessions and ``max_open_bytes``
 announced bytes are open at once; a TP.CM beyond either cap is refused and counted
 (``dropped_at_cap``), after expired sessions have been swept. Memory is therefore at
 most ``max_open_bytes`` of payload plus per-session bookkeeping, and every TP frame costs
-O(1) work (the sweep runs at most once per ``SWEEP_INTERVAL_S`` of log time and is O(open
-sessions), i.e. bounded by the cap). The TP frames are selected from a batch with numpy
+O(1) work: a sweep of expired sessions is O(open sessions), i.e. bounded by the cap, and runs
+only once the log's time has passed the earliest deadline (and, unless a cap forces it, at most
+once per ``SWEEP_INTERVAL_S`` of log time). The TP frames are selected from a batch with numpy
 (vectorised); only they go through the Python loop. State persists between batches, so
 a log can be fed chunk by chunk (and a live bus batch by batch).
 """
@@ -168,6 +169,9 @@ class TransportReassembler:
         self._sessions: dict[tuple[int, int], _Session] = {}
         self._open_bytes = 0
         self._last_sweep = -float("inf")
+        # A lower bound of the open sessions' deadlines: nothing can expire before it, so a
+        # sweep (O(open sessions)) runs only when the log's time has passed it.
+        self._next_expiry = float("inf")
 
     # ------------------------------------------------------------------ public
 
@@ -207,7 +211,7 @@ class TransportReassembler:
             sa = can_id & 0xFF
             da = (can_id >> 8) & 0xFF
             payload = raw[8 * i : 8 * i + 8]
-            if t - self._last_sweep >= SWEEP_INTERVAL_S:
+            if t > self._next_expiry and t - self._last_sweep >= SWEEP_INTERVAL_S:
                 self._sweep(t)
             if pf == _PF_DT:
                 self.stats.dt_frames += 1
@@ -230,6 +234,7 @@ class TransportReassembler:
         self.stats.open_at_end += len(self._sessions)
         self._sessions.clear()
         self._open_bytes = 0
+        self._next_expiry = float("inf")
         return self.stats
 
     # ------------------------------------------------------------------ internals
@@ -240,10 +245,18 @@ class TransportReassembler:
 
     def _sweep(self, t: float) -> None:
         self._last_sweep = t
+        if t <= self._next_expiry:
+            return
         expired = [k for k, s in self._sessions.items() if t > s.deadline]
         for k in expired:
             self._close(k)
         self.stats.timed_out += len(expired)
+        self._next_expiry = min((s.deadline for s in self._sessions.values()), default=float("inf"))
+
+    def _set_deadline(self, s: _Session, deadline: float) -> None:
+        s.deadline = deadline
+        if deadline < self._next_expiry:
+            self._next_expiry = deadline
 
     def _live(self, key: tuple[int, int], t: float) -> _Session | None:
         s = self._sessions.get(key)
@@ -269,7 +282,7 @@ class TransportReassembler:
             n_allowed, next_seq = d[1], d[2]
             if n_allowed == 0:  # hold the connection open
                 s.window_end = 0
-                s.deadline = t + self.limits.t4
+                self._set_deadline(s, t + self.limits.t4)
                 s.waiting_cts_since = t
                 return
             if not 1 <= next_seq <= s.n_packets or next_seq > s.next_seq:
@@ -279,7 +292,7 @@ class TransportReassembler:
                 del s.buf[(next_seq - 1) * 7 :]
                 s.next_seq = next_seq
             s.window_end = min(s.n_packets, next_seq + n_allowed - 1)
-            s.deadline = t + self.limits.t2
+            self._set_deadline(s, t + self.limits.t2)
             s.waiting_cts_since = float("nan")
         elif control == _CM_EOMA:
             self.stats.eom_acks += 1
@@ -321,6 +334,7 @@ class TransportReassembler:
             waiting_cts_since=float("nan") if is_bam else t,
         )
         self._sessions[key] = s
+        self._set_deadline(s, s.deadline)
         self._open_bytes += size
         if is_bam:
             self.stats.bam_started += 1
@@ -361,8 +375,8 @@ class TransportReassembler:
             )
         if not s.is_bam and seq == s.window_end:
             s.window_end = 0
-            s.deadline = t + self.limits.t3
+            self._set_deadline(s, t + self.limits.t3)
             s.waiting_cts_since = t
         else:
-            s.deadline = t + self.limits.t1
+            self._set_deadline(s, t + self.limits.t1)
         return None
