@@ -261,3 +261,20 @@ def test_fuzz_reassembler_never_crashes_and_keeps_its_books(raw: list) -> None:
         assert 9 <= len(m.payload) <= MAX_TP_SIZE
     started = s.bam_started + s.rts_started
     assert started == s.completed + s.timed_out + s.replaced + s.aborted + s.dt_out_of_order + s.open_at_end
+
+
+def test_silent_session_expires_through_the_sweep() -> None:
+    stalled = bam(_ec1_payload(34), sa=5, t0=0.0)[:2]  # CM and one packet, then silence
+    later = bam(_ec1_payload(34), sa=6, t0=2.0)  # other traffic after T1 has long expired
+    r = TransportReassembler(TpLimits())
+    r.feed_frames(table(stalled))
+    assert r.open_sessions == 1
+    msgs = r.feed_frames(table(later))
+    assert len(msgs) == 1 and r.stats.timed_out == 1 and r.open_sessions == 0
+    # a hold CTS shortens the deadline (T4 < T3): the bound must follow it
+    rts = rts_cts(_ec1_payload(20), sa=1, da=2)[0]
+    hold = _cm(0.01, 2, 1, bytes([0x11, 0, 0xFF, 0xFF, 0xFF]) + _pgn_bytes(EC1))
+    r2 = TransportReassembler(TpLimits())
+    r2.feed_frames(table([rts, hold]))
+    r2.feed_frames(table(bam(_ec1_payload(34), sa=7, t0=1.15)))  # after T4 (1.06 s), before T3 (1.25 s)
+    assert r2.stats.timed_out == 1
