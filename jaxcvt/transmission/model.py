@@ -275,6 +275,11 @@ class _Sol(NamedTuple):
     limits: Int[Array, ""]
 
 
+def _bit(cond: Bool[Array, ""], bit: int) -> Int[Array, ""]:
+    """``bit`` where ``cond`` else 0, as int32 (mixing int32 and int64 in ``|`` crashes jax 0.10 eagerly)."""
+    return jnp.where(cond, jnp.int32(bit), jnp.int32(0))
+
+
 def _pow_sign(x: Scalar, positive: Bool[Array, ""]) -> Scalar:
     """``x**(+1)`` where ``positive`` else ``x**(-1)``: the seed's ``eta^sign(...)``."""
     return jnp.where(positive, x, 1.0 / x)
@@ -310,8 +315,8 @@ def _solve_fixed(
     omega_sun = omega_c + (omega_r - omega_c) / tau_m
     omega_m = jnp.where(is_carrier, omega_c, omega_sun)
     omega_pin = k * omega_m
-    bits = jnp.where(jnp.abs(omega_u1_free) > m.omega_u1_max, flags.U1_SPEED, 0)
-    bits = bits | jnp.where(jnp.abs(omega_u2_free) > m.omega_u2_max, flags.U2_SPEED, 0)
+    bits = _bit(jnp.abs(omega_u1_free) > m.omega_u1_max, flags.U1_SPEED)
+    bits = bits | _bit(jnp.abs(omega_u2_free) > m.omega_u2_max, flags.U2_SPEED)
 
     # ---- statics, every torque proportional to T_u2
     c_OG = _pow_sign(eta_OG, modes.og_forward)  # A.4: T_u1 = c_OG * T_1 / tau_OG
@@ -345,7 +350,7 @@ def _solve_fixed(
     p_lim = jnp.sign(g) * jnp.sign(T_ice) * sgn_den * m.p_max
     p = jnp.where(p_hit, p_lim, g * T_u2_free)
     T_u2 = jnp.where(p_hit, p_lim / g, T_u2_free)
-    bits = bits | jnp.where(p_hit, flags.PRESSURE, 0)
+    bits = bits | _bit(p_hit, flags.PRESSURE)
 
     # ---- wheel-torque limit (third branch): mechanical outputs at the limit, then the pressure
     T_pin = pin_per_u2 * T_u2
@@ -353,7 +358,7 @@ def _solve_fixed(
     T_pin = jnp.where(w_hit, jnp.sign(T_pin) * m.T_pin_max, T_pin)
     T_u2 = jnp.where(w_hit, T_pin / jnp.where(w_hit, pin_per_u2, 1.0), T_u2)
     p = jnp.where(w_hit, g * T_u2, p)
-    bits = bits | jnp.where(w_hit, flags.WHEEL_TORQUE, 0)
+    bits = bits | _bit(w_hit, flags.WHEEL_TORQUE)
 
     T_ice_eff = jnp.where(p_hit | w_hit, den * T_u2, T_ice)
     T_r = -m.tau_RU2 * T_u2
@@ -362,7 +367,7 @@ def _solve_fixed(
     T_1 = T_u1 * m.tau_OG / c_OG
     T_m = mem * T_u2
     backwards = omega_pin * m.stage_forward[stage] < 0.0
-    bits = bits | jnp.where(backwards, flags.BACKWARDS, 0)
+    bits = bits | _bit(backwards, flags.BACKWARDS)
     return _Sol(
         omega_u1, omega_u2, omega_r, omega_c, omega_m, omega_pin,
         T_1, T_s1, T_r, T_u1, T_u2, T_m, T_pin, p, T_ice_eff, bits.astype(jnp.int32),
@@ -493,9 +498,9 @@ def solve_point(
     P_ice = s.T_ice_effective * omega_ice
     # no engine power, no efficiency: defined as 0 (T_ice = 0, or geared neutral at the pressure limit)
     eta_total = jnp.where(P_ice == 0.0, 0.0, s.T_pin * s.omega_pin / jnp.where(P_ice == 0.0, 1.0, P_ice))
-    bits = s.limits | jnp.where(out.clamped, flags.NET_CLAMP, 0) | jnp.where(out.done, 0, flags.NOT_CONVERGED)
+    bits = s.limits | _bit(out.clamped, flags.NET_CLAMP) | _bit(~out.done, flags.NOT_CONVERGED)
     mismatch = _mode_mismatch(s, omega_ice, model.stage_is_carrier[stage], modes, model.seed_literal)
-    bits = bits | jnp.where(mismatch, flags.MODE_MISMATCH, 0)
+    bits = bits | _bit(mismatch, flags.MODE_MISMATCH)
     ev1, em1, ev2, em2 = out.eta
     return PointState(
         omega_pin=s.omega_pin,
