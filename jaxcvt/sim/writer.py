@@ -75,6 +75,8 @@ LOG_START = 1672531200.0
 FORMATS = {"blf": ".blf", "asc": ".asc", "candump": ".log", "mf4": ".mf4"}
 
 _FS = 100.0
+#: Frame timestamps lie on a 10 us grid (every format stores it exactly; sample lookup is unambiguous).
+TIME_RESOLUTION = 1e-5
 
 
 @dataclass(frozen=True)
@@ -162,8 +164,13 @@ def _times(rng: np.random.Generator, period: float, duration: float, jitter: flo
     phase = rng.uniform(0.0, min(period, phase_max))
     k = np.arange(int(np.floor((duration - phase) / period)) + 1)
     t = phase + k * period + (rng.normal(0.0, jitter, k.size) if jitter > 0 else 0.0)
-    t = np.clip(t, 0.0, duration)
+    t = np.round(np.clip(t, 0.0, duration) / TIME_RESOLUTION) * TIME_RESOLUTION
     return np.maximum.accumulate(t)  # a frame never overtakes its predecessor
+
+
+def _sample_index(t: np.ndarray, n: int) -> np.ndarray:
+    """The 100 Hz sample an ECU last measured at frame time ``t`` (on the 10 us grid: no rounding ambiguity)."""
+    return np.minimum((t * _FS + 1e-6).astype(np.int64), n - 1)
 
 
 def _signal_values(name: str, truth: dict[str, np.ndarray], wft: dict[str, np.ndarray], i: np.ndarray,
@@ -238,7 +245,7 @@ def _bam_frames(payload: bytes, pgn: int, sa: int, t0: float, gap: float) -> tup
     for k in range(n_pk):
         ids.append((7 << 26) | (0xEB << 16) | (0xFF << 8) | sa)
         data.append(bytes([k + 1]) + padded[7 * k : 7 * k + 7])
-        times.append(t0 + gap * (k + 1))
+        times.append(round((t0 + gap * (k + 1)) / TIME_RESOLUTION) * TIME_RESOLUTION)
     return times, ids, data
 
 
@@ -248,7 +255,7 @@ def _background(rng: np.random.Generator, duration: float, rate: float, truth: d
     t_all, id_all, d_all = [], [], []
     # the trap: CCVS1 from the instrument cluster (SA 0x17), 200 ms, 3 % off
     t = _times(rng, 0.2, duration, 2e-4, 0.2)
-    i = np.minimum((t * _FS).astype(np.int64), truth["V_th"].size - 1)
+    i = _sample_index(t, truth["V_th"].size)
     raw = np.round(units.m_s_to_kmh(truth["V_th"][i] * 1.03) * 256).astype(np.uint64)
     d = np.full((t.size, 8), 0xFF, np.uint8)
     d[:, 1], d[:, 2] = (raw & 0xFF).astype(np.uint8), ((raw >> 8) & 0xFF).astype(np.uint8)
@@ -305,7 +312,7 @@ def build_frames(
         t = _times(rng, plan.period, duration, jitter, phase_max)
         if plan.name == "EEC1":  # the first frame of every log is EEC1 at t = 0 exactly (time zero of ASC readers)
             t = t - t[0] if t.size else t
-        i = np.minimum((t * _FS).astype(np.int64), n - 1)
+        i = _sample_index(t, n)
         vals = _signal_values(plan.name, truth, wft, i, t, extra)
         ts.append(t)
         ids.append(np.full(t.size, plan.can_id, np.uint32))
@@ -322,7 +329,8 @@ def build_frames(
     )
     sa = ec1.frame_id & 0xFF
     t_bam, i_bam, d_bam = [], [], []
-    for t0 in np.arange(rng.uniform(0.0, 1.0), duration - 0.5, _EC1_PERIOD):
+    starts = np.arange(rng.uniform(0.0, 1.0), duration - 0.5, _EC1_PERIOD)
+    for t0 in np.round(starts / TIME_RESOLUTION) * TIME_RESOLUTION:
         tb, ib, db_ = _bam_frames(bytes(payload), 0xFEE3, sa, float(t0), _BAM_GAP)
         t_bam += tb
         i_bam += ib
@@ -362,19 +370,20 @@ def _messages(frames: FrameTable, start: float) -> Iterator:
 
 
 def _fix_asc_date(path: Path, start: float) -> None:
-    """python-can's ASCWriter dates the header with the wall clock; readers take it as time zero: use ``start``."""
+    """python-can's ASCWriter dates the header with the wall clock: date it at ``start`` (reproducible files)."""
+    import shutil
     from datetime import datetime
 
     import can
 
-    with open(path, "r+b") as f:
-        first = f.readline()
-        fmt = can.ASCWriter.FORMAT_DATE.format("000")
-        new = f"date {datetime.fromtimestamp(start).strftime(fmt)}\n".encode()
-        if not first.startswith(b"date ") or len(new) != len(first):
+    fixed = path.with_name(path.name + ".date")
+    with open(path, "rb") as src, open(fixed, "wb") as dst:
+        first = src.readline()
+        if not first.startswith(b"date "):
             raise JaxcvtError(f"{path}: unexpected ASC header {first!r}; cannot date it")
-        f.seek(0)
-        f.write(new)
+        dst.write(f"date {datetime.fromtimestamp(start).strftime(can.ASCWriter.FORMAT_DATE.format('000'))}\n".encode())
+        shutil.copyfileobj(src, dst, 1 << 20)
+    os.replace(fixed, path)
 
 
 def write_log(frames: FrameTable, path: str | Path, fmt: str, *, start: float = LOG_START) -> Path:
