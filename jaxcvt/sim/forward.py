@@ -201,6 +201,9 @@ def _make_solver(model: Model, n_iter: int, eta_guess: float, b_stage: np.ndarra
 
     def solve(cols: list[np.ndarray], progress: bool, what: str) -> dict[str, np.ndarray]:
         n = cols[0].shape[0]
+        if n == 0:  # nothing moves (an idle mission)
+            ints = {"limits": np.int32, "iterations": np.int32, "converged": np.bool_}
+            return {k: np.zeros(0, ints.get(k, np.float64)) for k in ("T_ice_cmd", "lam", *PointState._fields)}
         out: dict[str, list[np.ndarray]] = {}
         for start in tqdm(range(0, n, _CHUNK), desc=what, unit="chunk", disable=not progress, leave=False):
             stop = min(start + _CHUNK, n)
