@@ -296,3 +296,13 @@ def test_fd_width_tables_standard_and_error_frames() -> None:
     np.testing.assert_array_equal(dec.get(190).value, [units.rpm_to_rad_s(1000.0)])
     assert dec.stats.frames_error_or_remote == 1 and dec.stats.frames_standard == 1
     assert dec.stats.frames_decoded == 1
+
+
+def test_counting_only_decoder_for_endless_streams() -> None:
+    d = Decoder(keep_series=False)
+    for i in range(3):
+        out = d.feed(frames([(0.1 * i, EEC1, 0, eec1(8000, 0xFF))]))
+        assert np.isnan(out[(513, 0)][1][0])
+    log = d.finish()
+    assert len(log.series[(190, 0)]) == 0  # nothing kept ...
+    assert log.stats.samples[(190, 0)] == 3 and log.stats.nan_counts[(513, 0)].not_available == 3  # ... all counted

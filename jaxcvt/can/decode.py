@@ -318,6 +318,7 @@ class _Accumulator:
     times: list[np.ndarray] = field(default_factory=list)
     values: list[np.ndarray] = field(default_factory=list)
     nan: NanCounts = field(default_factory=NanCounts)
+    n_samples: int = 0
 
     def series(self) -> SignalSeries:
         t = self.times[0] if len(self.times) == 1 else np.concatenate(self.times) if self.times else np.zeros(0)
@@ -481,8 +482,11 @@ class DecodedLog:
 class Decoder:
     """Incremental decoder: ``feed`` batches of frames in time order, then ``finish``."""
 
-    def __init__(self, dbc: Any = None, can_config: Can | None = None) -> None:
+    def __init__(self, dbc: Any = None, can_config: Can | None = None, *, keep_series: bool = True) -> None:
+        """``keep_series=False``: only count (for endless live streams, whose samples ``feed`` returns);
+        ``finish`` then returns empty series with the full statistics."""
         self.plan = load_plan(dbc)
+        self.keep_series = keep_series
         self.can_config = can_config
         limits = TpLimits()
         if can_config is not None:
@@ -616,8 +620,10 @@ class Decoder:
             acc = self._acc.get((m, j, sa))
             if acc is None:
                 acc = self._acc[(m, j, sa)] = _Accumulator(msg, sig, sa)
-            acc.times.append(time)
-            acc.values.append(value)
+            if self.keep_series:
+                acc.times.append(time)
+                acc.values.append(value)
+            acc.n_samples += int(time.size)
             acc.nan.add(counts)
             if new is not None and sig.spn is not None:
                 slot = new.setdefault((sig.spn, sa), ([], []))
@@ -653,7 +659,7 @@ class Decoder:
             s = acc.series()
             if acc.sig.spn is not None:
                 series[(acc.sig.spn, acc.source_address)] = s
-                self.stats.samples[(acc.sig.spn, acc.source_address)] = len(s)
+                self.stats.samples[(acc.sig.spn, acc.source_address)] = acc.n_samples
                 self.stats.nan_counts[(acc.sig.spn, acc.source_address)] = acc.nan
             else:
                 unnamed[(s.name, acc.source_address)] = s
