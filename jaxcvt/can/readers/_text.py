@@ -99,22 +99,20 @@ def line_bounds(buf: UInt8[np.ndarray, " nbytes"]) -> tuple[Int64[np.ndarray, " 
 def tokenize(
     buf: UInt8[np.ndarray, " nbytes"], starts: Int64[np.ndarray, " n"], max_tokens: int
 ) -> tuple[Int64[np.ndarray, "n k"], Int64[np.ndarray, "n k"], Int64[np.ndarray, " n"]]:
-    """Whitespace-separated tokens of every line: starts, ends (-1 where absent), count per line."""
+    """Whitespace-separated tokens of every line: starts, ends (-1 where absent), count per line.
+
+    ``starts`` must be every line of ``buf`` (as ``line_bounds`` gives them).
+    """
     n = starts.size
     if buf.size == 0:
         empty = np.full((n, 1), -1, dtype=np.int64)
         return empty, empty.copy(), np.zeros(n, dtype=np.int64)
-    space = _IS_SPACE[buf]
-    not_space = ~space
-    prev_space = np.empty_like(space)
-    prev_space[0] = True
-    prev_space[1:] = space[:-1]
-    next_space = np.empty_like(space)
-    next_space[-1] = True
-    next_space[:-1] = space[1:]
-    tok_start = np.flatnonzero(not_space & prev_space)
-    tok_end = np.flatnonzero(not_space & next_space) + 1
-    line = np.searchsorted(starts, tok_start, side="right") - 1
+    # token edges: where "not whitespace" switches on (a start) and off (an end), in one pass
+    not_space = (~_IS_SPACE[buf]).view(np.int8)
+    edges = np.flatnonzero(np.diff(not_space, prepend=np.int8(0), append=np.int8(0)))
+    tok_start, tok_end = edges[0::2], edges[1::2]
+    # the line of a token: newlines before it (every line of buf is in `starts`)
+    line = np.cumsum(buf == 10, dtype=np.int32)[tok_start] if tok_start.size else np.zeros(0, np.int32)
     first = np.searchsorted(tok_start, starts)
     rank = np.arange(tok_start.size) - first[line]
     count = np.bincount(line, minlength=n).astype(np.int64)
@@ -176,13 +174,12 @@ def parse_hex(
     if n == 0:
         return np.zeros(0, dtype=np.uint64), ok
     w = int(min(max_width, max(int(width.max()), 1)))
-    digits = HEX_LUT[gather(buf, start, w)]
-    col = np.arange(w)[None, :]
-    active = col < width[:, None]
+    # right-aligned: the last digit in the last column, so column j is worth 16**(w-1-j)
+    digits = HEX_LUT[gather(buf, end - w, w)]
+    active = np.arange(w)[None, :] >= (w - width)[:, None]
     ok &= ~(active & (digits == 255)).any(axis=1)
-    # digit j of a field of width W is worth 16**(W-1-j)
-    shift = np.clip(width[:, None] - 1 - col, 0, 15).astype(np.uint64) * np.uint64(4)
     d = np.where(active, digits, 0).astype(np.uint64)
+    shift = (np.uint64(4) * np.arange(w - 1, -1, -1, dtype=np.uint64))[None, :]
     val = (d << shift).sum(axis=1, dtype=np.uint64)
     return val, ok
 
@@ -237,6 +234,34 @@ _FLOAT_CHARS = np.zeros(256, dtype=bool)
 _FLOAT_CHARS[np.frombuffer(b"0123456789.+-eE_", np.uint8)] = True
 
 
+def _parse_fixed_decimal(
+    buf: UInt8[np.ndarray, " nbytes"], start: Int64[np.ndarray, " n"], width: Int64[np.ndarray, " n"]
+) -> Float64[np.ndarray, " n"] | None:
+    """The common case: every field has the same width and the dot in the same column (a logger
+    writing ``%.6f``). None when that is not so (the general path then decides)."""
+    w = int(width[0])
+    if w < 1 or w > 19 or not bool((width == w).all()):
+        return None
+    ch = gather(buf, start, w)
+    dots = np.flatnonzero(ch[0] == 46)
+    if dots.size > 1:
+        return None
+    digit_cols = np.setdiff1d(np.arange(w), dots)
+    if digit_cols.size == 0 or digit_cols.size > 17:
+        return None
+    if dots.size and not bool((ch[:, dots[0]] == 46).all()):
+        return None
+    d = ch[:, digit_cols] - np.uint8(48)  # wraps above 9 for anything that is not a digit
+    if not bool((d <= 9).all()):
+        return None
+    frac = int(w - 1 - dots[0]) if dots.size else 0
+    weights = 10.0 ** np.arange(digit_cols.size - 1, -1, -1, dtype=np.float64)
+    mant = d @ weights  # exact while below 2**53 (integer terms and partial sums)
+    if not bool((mant < 2.0**53).all()):
+        return None
+    return mant / _POW10[frac]
+
+
 def parse_decimal(
     buf: UInt8[np.ndarray, " nbytes"],
     start: Int64[np.ndarray, " n"],
@@ -258,6 +283,9 @@ def parse_decimal(
     if n == 0:
         return np.zeros(0, dtype=np.float64), np.zeros(0, dtype=bool)
     width = end - start
+    fixed = _parse_fixed_decimal(buf, start, width)
+    if fixed is not None:
+        return fixed, np.ones(n, dtype=bool)
     w = int(min(max(int(width.max()), 1), 24))
     # right-aligned: the field's last character in the last column
     ch = gather(buf, end - w, w)
@@ -278,7 +306,14 @@ def parse_decimal(
     # Digits times powers of ten, summed as float64: exact while the total stays below 2**53
     # (every term and partial sum is then an exactly representable integer).
     j = np.arange(w)
-    for g in np.unique(group[simple]) if simple.any() else ():
+    present = group[simple]
+    if not present.size:
+        groups: list[int] | np.ndarray = []
+    elif bool((present == present[0]).all()):
+        groups = [int(present[0])]
+    else:
+        groups = np.unique(present)
+    for g in groups:
         sel = simple & (group == g)
         if g < 0:
             expo = w - 1 - j

@@ -31,7 +31,7 @@ from jaxtyping import Int64
 
 from ..frames import FrameTable
 from ._base import ReadContext
-from ._text import gather, iter_text_blocks, line_bounds, parse_decimal, parse_hex, tokenize
+from ._text import HEX_LUT, gather, iter_text_blocks, line_bounds, parse_decimal, parse_hex, tokenize
 
 __all__ = ["read_chunks"]
 
@@ -119,11 +119,12 @@ def _parse_int_tokens(
 
 
 def _parse_block(
-    buf: np.ndarray, first_line: int, hdr: _Header, ctx: ReadContext
+    buf: np.ndarray, line_numbers: np.ndarray, hdr: _Header, ctx: ReadContext
 ) -> tuple[FrameTable, Int64[np.ndarray, " n"]]:
+    """Any ASC line (classic, remote, error, FD, events, header words): the general parser."""
     starts, _ = line_bounds(buf)
     n = starts.size
-    line_no = first_line + np.arange(n, dtype=np.int64)
+    line_no = line_numbers
     ts_, te_, count = tokenize(buf, starts, _MAX_TOKENS)
     ntk = ts_.shape[1]
     rows = np.arange(n)
@@ -286,6 +287,110 @@ def _parse_block(
     return table, line_no[keep]
 
 
+def _parse_fast(
+    buf: np.ndarray, starts: np.ndarray, ends: np.ndarray, line_no: np.ndarray
+) -> tuple[FrameTable, Int64[np.ndarray, " n"], np.ndarray]:
+    """Plain classic data frames in CANoe's fixed columns, without tokenising: the common case.
+
+    CANoe and python-can's writer pad a frame line to fixed columns after the timestamp ``t``:
+    ``t ch  ID[x]<pad to 15> Rx|Tx<pad to 4> d dlc XX XX ..``. Lines in exactly that layout, base hex,
+    entirely valid, are read here (the mask returned); every other line goes to the general
+    parser, which also reports bad ones.
+    """
+    size = buf.size
+    at = lambda p: buf[np.clip(p, 0, size - 1)]  # noqa: E731
+    head = gather(buf, starts, 24)
+    col24 = np.arange(24)[None, :]
+    first_ns = np.argmax(head != 32, axis=1)
+    after = (head == 32) & (col24 > first_ns[:, None])
+    shaped = after.any(axis=1) & (head != 32).any(axis=1)
+    s0 = starts + first_ns
+    e0 = starts + np.argmax(after, axis=1)
+    # timestamp: digits '.' digits (python-can's ASC_MESSAGE_REGEX)
+    isdot = (head == 46) & (col24 >= first_ns[:, None]) & (col24 < (e0 - starts)[:, None])
+    dotpos = np.argmax(isdot, axis=1) + starts
+    shaped &= (isdot.sum(axis=1) == 1) & (dotpos > s0) & (dotpos < e0 - 1)
+    c1 = at(e0 + 1)
+    shaped &= (c1 >= 48) & (c1 <= 57) & (at(e0 + 2) == 32) & (at(e0 + 3) == 32)
+    ident_area = gather(buf, e0 + 4, 16)
+    id_len = np.argmax(ident_area == 32, axis=1)
+    col16 = np.arange(16)[None, :]
+    pad_ok = ((ident_area == 32) | (col16 < id_len[:, None]) | (col16 >= 15)).all(axis=1)
+    shaped &= (id_len >= 1) & (id_len <= 9) & pad_ok & (ident_area[:, 15] == 32)
+    r0, r1 = at(e0 + 20), at(e0 + 21)
+    rx = (r0 == ord("R")) & (r1 == ord("x"))
+    shaped &= (rx | ((r0 == ord("T")) & (r1 == ord("x")))) & (at(e0 + 22) == 32) & (at(e0 + 23) == 32)
+    shaped &= (at(e0 + 24) == 32) & (at(e0 + 25) == ord("d")) & (at(e0 + 26) == 32)
+    dlc = HEX_LUT[at(e0 + 27)].astype(np.int64)
+    shaped &= (dlc <= 15) & (e0 + 27 < ends) & ((e0 + 28 >= ends) | (at(e0 + 28) == 32))
+    nbytes = np.minimum(8, _FD_LEN[np.clip(dlc, 0, 15)])
+    # data: "XX XX .." from e0 + 29, then the end of the line or a space
+    area = gather(buf, e0 + 29, 24)
+    hi = HEX_LUT[area[:, 0:24:3]]
+    lo = HEX_LUT[area[:, 1:24:3]]
+    gap = area[:, 2:24:3]
+    active = np.arange(8)[None, :] < nbytes[:, None]
+    data_end = e0 + 29 + 3 * nbytes - 1
+    shaped &= ~(active & ((hi == 255) | (lo == 255))).any(axis=1)
+    inner = np.arange(8)[None, :] < (nbytes - 1)[:, None]
+    shaped &= ~(inner & (gap != 32)).any(axis=1)
+    shaped &= (nbytes == 0) | (data_end <= ends)
+    shaped &= (nbytes == 0) | (data_end == ends) | (at(data_end) == 32)
+    shaped &= ends > starts
+    rows = np.flatnonzero(shaped)
+    if rows.size == 0:
+        return FrameTable.empty(), np.zeros(0, np.int64), shaped
+    t, t_ok = parse_decimal(buf, s0[rows], e0[rows])
+    id_e = e0[rows] + 4 + id_len[rows]
+    last = at(id_e - 1)
+    ext = (last == ord("x")) | (last == ord("X"))
+    ident, id_ok = parse_hex(buf, e0[rows] + 4, id_e - ext, 8)
+    id_ok &= np.where(ext, ident <= 0x1FFFFFFF, ident <= 0x7FF)
+    good = t_ok & id_ok
+    if not good.all():  # such lines go to the general parser (which says what is wrong)
+        shaped[rows[~good]] = False
+        rows, t, ext, ident = rows[good], t[good], ext[good], ident[good]
+    data = np.where(active[rows], (hi[rows] << 4) | lo[rows], 0).astype(np.uint8)
+    table = FrameTable(
+        timestamp=t,
+        arbitration_id=ident.astype(np.uint32),
+        is_extended=ext,
+        dlc=dlc[rows].astype(np.uint8),
+        length=nbytes[rows].astype(np.uint8),
+        data=data,
+        channel=(c1[rows].astype(np.int16) - 48),
+        is_error=np.zeros(rows.size, bool),
+        is_remote=np.zeros(rows.size, bool),
+        is_fd=np.zeros(rows.size, bool),
+        is_rx=rx[rows],
+    )
+    return table, line_no[rows], shaped
+
+
+def _parse_lines(
+    buf: np.ndarray, first_line: int, hdr: _Header, ctx: ReadContext
+) -> tuple[FrameTable, Int64[np.ndarray, " n"]]:
+    """A block: plain classic frames through the fast path, every other line through the general one."""
+    starts, ends = line_bounds(buf)
+    line_no = first_line + np.arange(starts.size, dtype=np.int64)
+    if hdr.is_hex:
+        table, locs, handled = _parse_fast(buf, starts, ends, line_no)
+    else:
+        table, locs, handled = FrameTable.empty(), np.zeros(0, np.int64), np.zeros(starts.size, bool)
+    rest = ~handled
+    if not rest.any():
+        return table, locs
+    line_bytes = np.diff(np.append(starts, buf.size))
+    sub = buf[np.repeat(rest, line_bytes)]
+    t2, l2 = _parse_block(sub, line_no[rest], hdr, ctx)
+    if not len(table):
+        return t2, l2
+    both = FrameTable.concat([table, t2])
+    locs_all = np.concatenate([locs, l2])
+    order = np.argsort(locs_all, kind="stable")
+    return both.take(order), locs_all[order]
+
+
 def read_chunks(stream: BinaryIO, ctx: ReadContext) -> Iterator[tuple[FrameTable, Int64[np.ndarray, " n"]]]:
     """Frame tables (and line numbers) of an ASC log."""
     hdr, pending, line_no = _read_header(stream, ctx)
@@ -294,9 +399,9 @@ def read_chunks(stream: BinaryIO, ctx: ReadContext) -> Iterator[tuple[FrameTable
     first_block = True
     for buf, first in iter_text_blocks(stream, ctx):
         if first_block and pending:
-            yield _parse_block(np.concatenate([np.frombuffer(pending, np.uint8), buf]), line_no, hdr, ctx)
+            yield _parse_lines(np.concatenate([np.frombuffer(pending, np.uint8), buf]), line_no, hdr, ctx)
         else:
-            yield _parse_block(buf, first + offset, hdr, ctx)
+            yield _parse_lines(buf, first + offset, hdr, ctx)
         first_block = False
     if first_block and pending:
-        yield _parse_block(np.frombuffer(pending, np.uint8), line_no, hdr, ctx)
+        yield _parse_lines(np.frombuffer(pending, np.uint8), line_no, hdr, ctx)

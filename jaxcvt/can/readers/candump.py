@@ -73,6 +73,8 @@ class ChannelMap:
         return num
 
     def map(self, names: np.ndarray) -> np.ndarray:
+        if names.size and bool((names == names[0]).all()):  # one interface: no sorting
+            return np.full(names.size, self.number(bytes(names[0]).rstrip(b"\0")), dtype=np.int16)
         uniq, inverse = np.unique(names, return_inverse=True)
         nums = np.array([self.number(bytes(u).rstrip(b"\0")) for u in uniq], dtype=np.int16)
         return nums[inverse.reshape(-1)] if uniq.size else np.zeros(0, np.int16)
@@ -85,10 +87,11 @@ def _names(buf: np.ndarray, s: np.ndarray, e: np.ndarray) -> np.ndarray:
 
 
 def _parse_block(
-    buf: np.ndarray, first_line: int, ctx: ReadContext, chans: ChannelMap
+    buf: np.ndarray, line_numbers: np.ndarray, ctx: ReadContext, chans: ChannelMap
 ) -> tuple[FrameTable, Int64[np.ndarray, " n"]]:
+    """Any candump line (both layouts, every special case): the general tokenising parser."""
     starts, _ = line_bounds(buf)
-    line_no = first_line + np.arange(starts.size, dtype=np.int64)
+    line_no = line_numbers
     ts_, te_, count = tokenize(buf, starts, 80)
     blank = count == 0
     n = starts.size
@@ -214,7 +217,6 @@ def _parse_block(
     if bad.size:
         i = int(bad[0])
         ctx.bad(f"line {int(line_no[i])}", str(reason[i]), count=bad.size)
-    ctx.report.skipped += int(blank.sum())
     keep = ok
     ident = ident.astype(np.uint64)
     is_err = ((ident & CAN_ERR_FLAG) != 0) & ((ident & CAN_ERR_BUSERROR) != 0)
@@ -250,8 +252,144 @@ def _parse_block(
     return table, line_no[keep]
 
 
+def _pick(positions: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """``positions[idx]``, a huge number where idx is past the end."""
+    if positions.size == 0:
+        return np.full(idx.shape, 1 << 62, dtype=np.int64)
+    return np.where(idx < positions.size, positions[np.minimum(idx, positions.size - 1)], 1 << 62)
+
+
+def _next_at_or_after(positions: np.ndarray, at: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The first of the sorted ``positions`` at or after each ``at`` (a huge number where none), and its index."""
+    idx = np.searchsorted(positions, at)
+    return _pick(positions, idx), idx
+
+
+def _parse_fast(
+    buf: np.ndarray, starts: np.ndarray, ends: np.ndarray, line_no: np.ndarray, ctx: ReadContext, chans: ChannelMap
+) -> tuple[FrameTable, Int64[np.ndarray, " n"], np.ndarray]:
+    """``candump -L`` lines, found by their separators only (no tokenising): the common case, fast.
+
+    Returns the frames, their line numbers and the mask of lines this path handled (parsed or
+    reported bad); the other lines go to the general parser.
+    """
+    size = buf.size
+    at = lambda p: buf[np.clip(p, 0, size - 1)]  # noqa: E731
+    nonblank = ends > starts
+    close, _ = _next_at_or_after(np.flatnonzero(buf == 41), starts)  # ')'
+    spaces = np.flatnonzero(buf == 32)
+    s1, i1 = _next_at_or_after(spaces, close + 2)  # the space after the interface name
+    s2 = _pick(spaces, i1 + 1)
+    s3 = _pick(spaces, i1 + 2)
+    hpos, _ = _next_at_or_after(np.flatnonzero(buf == 35), s1 + 1)  # '#'
+    frame_end = np.where(s2 < ends, s2, ends)
+    c_dir = at(s2 + 1) | 0x20
+    suffix = (s2 < ends) & (s3 >= ends) & (ends - s2 == 2) & ((c_dir == ord("r")) | (c_dir == ord("t")))
+    shaped = (
+        nonblank
+        & (at(starts) == 40)
+        & (close < ends)
+        & (at(close + 1) == 32)
+        & (s1 < ends)
+        & (s1 > close + 2)
+        & (s1 - close - 2 <= _NAME_WIDTH - 1)
+        & (hpos > s1 + 1)
+        & (hpos < frame_end)
+        & ((s2 >= ends) | suffix)
+    )
+    rows = np.flatnonzero(shaped)
+    if rows.size == 0:
+        return FrameTable.empty(), np.zeros(0, np.int64), shaped
+    st, cl, i_end, hp, fe = starts[rows], close[rows], s1[rows], hpos[rows], frame_end[rows]
+    m = rows.size
+    ts, ok = parse_decimal(buf, st + 1, cl)
+    why = np.where(ok, 0, 1)
+    ident, id_ok = parse_hex(buf, i_end + 1, hp, 8)
+    extended = hp - i_end - 1 > 3
+    id_ok &= extended | (ident <= 0x7FF)
+    why = np.where((why == 0) & ~id_ok, 2, why)
+    c1 = at(hp + 1)
+    is_fd = (hp + 1 < fe) & (c1 == 35)
+    is_remote = ~is_fd & (hp + 1 < fe) & ((c1 | 0x20) == ord("r"))
+    flags_ok = ~is_fd | ((hp + 2 < fe) & (HEX_LUT[at(hp + 2)] != 255))
+    pdata = np.where(is_fd, hp + 3, hp + 1)
+    nchar = fe - pdata
+    nbytes = np.where(is_remote, 0, nchar // 2)
+    size_ok = flags_ok & np.where(
+        is_remote, nchar <= 3, (nchar % 2 == 0) & np.where(is_fd, _LEN_TO_DLC[np.clip(nbytes, 0, 64)] >= 0, nbytes <= 8)
+    )
+    size_ok &= nbytes <= 64
+    why = np.where((why == 0) & ~size_ok, 3, why)
+    width = 64 if bool((is_fd & size_ok).any()) else 8
+    data, data_ok = parse_hex_bytes(buf, pdata, np.where(size_ok & ~is_remote, nbytes, 0), width)
+    why = np.where((why == 0) & ~data_ok, 4, why)
+    rdlc = np.zeros(m, np.int64)
+    if is_remote.any():
+        rr = np.flatnonzero(is_remote & (nchar > 1))
+        val, vok = parse_decimal(buf, pdata[rr] + 1, fe[rr])
+        vok &= (val == np.floor(val)) & (val >= 0) & (val <= 15)
+        rdlc[rr] = np.where(vok, val, 0).astype(np.int64)
+        bad_r = np.zeros(m, bool)
+        bad_r[rr[~vok]] = True
+        why = np.where((why == 0) & bad_r, 3, why)
+    reasons = ("", "bad timestamp", "bad identifier", "impossible DLC or bad data", "data is not hex")
+    bad = np.flatnonzero(why != 0)
+    if bad.size:
+        i = int(bad[0])
+        ctx.bad(f"line {int(line_no[rows[i]])}", reasons[int(why[i])], count=bad.size)
+    keep = why == 0
+    is_err = ((ident & CAN_ERR_FLAG) != 0) & ((ident & CAN_ERR_BUSERROR) != 0)
+    is_remote &= ~is_err
+    length = np.where(is_err | is_remote, 0, nbytes)
+    dlc = np.where(is_fd, _LEN_TO_DLC[np.clip(length, 0, 64)], np.where(is_remote, rdlc, length))
+    dlc = np.where(is_err, 0, dlc)
+    data = np.where(is_err[:, None], 0, data)
+    # interface names: usually one or two, compared as 16-byte strings
+    names = _names(buf, cl + 2, i_end)
+    channel = np.where(is_err, -1, chans.map(names))
+    is_rx = ~(suffix[rows] & ((at(s2[rows] + 1) | 0x20) == ord("t"))) | is_err
+    k = keep
+    table = FrameTable(
+        timestamp=ts[k],
+        arbitration_id=np.where(is_err, 0, ident & 0x1FFFFFFF)[k].astype(np.uint32),
+        is_extended=(extended | is_err)[k],
+        dlc=dlc[k].astype(np.uint8),
+        length=length[k].astype(np.uint8),
+        data=np.ascontiguousarray(data[k]),
+        channel=channel[k].astype(np.int16),
+        is_error=is_err[k],
+        is_remote=is_remote[k],
+        is_fd=is_fd[k],
+        is_rx=is_rx[k],
+    )
+    return table, line_no[rows][k], shaped
+
+
+def _parse_lines(
+    buf: np.ndarray, first_line: int, ctx: ReadContext, chans: ChannelMap
+) -> tuple[FrameTable, Int64[np.ndarray, " n"]]:
+    """A block: ``-L`` lines through the fast path, everything else through the general parser."""
+    starts, ends = line_bounds(buf)
+    line_no = first_line + np.arange(starts.size, dtype=np.int64)
+    table, locs, handled = _parse_fast(buf, starts, ends, line_no, ctx, chans)
+    blank = ends == starts
+    rest = ~handled & ~blank
+    if not rest.any():
+        return table, locs
+    # the other lines, as a buffer of their own
+    line_bytes = np.diff(np.append(starts, buf.size))
+    sub = buf[np.repeat(rest, line_bytes)]
+    t2, l2 = _parse_block(sub, line_no[rest], ctx, chans)
+    if not len(table):
+        return t2, l2
+    both = FrameTable.concat([table, t2])
+    locs_all = np.concatenate([locs, l2])
+    order = np.argsort(locs_all, kind="stable")
+    return both.take(order), locs_all[order]
+
+
 def read_chunks(stream: BinaryIO, ctx: ReadContext) -> Iterator[tuple[FrameTable, Int64[np.ndarray, " n"]]]:
     """Frame tables (and line numbers) of a candump log."""
     chans = ChannelMap(ctx)
     for buf, first in iter_text_blocks(stream, ctx):
-        yield _parse_block(buf, first, ctx, chans)
+        yield _parse_lines(buf, first, ctx, chans)
