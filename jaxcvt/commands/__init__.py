@@ -16,4 +16,6 @@ COMMAND_MODULES = (
     "jaxcvt.commands.drawbar",
     "jaxcvt.commands.validate",
     "jaxcvt.commands.map",
+    "jaxcvt.commands.live",
+    "jaxcvt.commands.replay",
 )
