@@ -39,7 +39,8 @@ def test_simulate_writes_log_truth_and_wft(run_dir):
     truth = table.to_pandas()
     assert len(truth) == 4800 and set(truth["mode"].astype(str)) == {"field_pass", "headland"}
     wft = pd.read_csv(run_dir / "headland.wft.csv")
-    assert len(wft) == len(truth) and np.allclose(wft["time"], truth["time"])
+    assert len(wft) == len(truth)
+    np.testing.assert_allclose(wft["time"], LOG_START + truth["time"], rtol=0, atol=1e-3)  # the log's clock
 
 
 def test_project_decoder_reads_the_log_back_to_the_truth(run_dir):

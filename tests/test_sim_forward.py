@@ -180,3 +180,19 @@ def test_float32_forward_works(params):
     mov = a["solved"] & ~a["reduced"] & ~b["reduced"]
     assert mov.sum() > 0.5 * a["solved"].sum()
     np.testing.assert_allclose(b["T_ice"][mov], a["T_ice"][mov], rtol=2e-3, atol=2.0)
+
+
+def test_brixius_soil_option(params):
+    """soil = 'brixius': the axle power follows Brixius' TE instead of Eq. (6) (a 'wrong' model for the estimator)."""
+    from jaxcvt.estimate import brixius_traction_efficiency
+
+    pb = dataclasses.replace(params, sim=dataclasses.replace(params.sim, soil="brixius"))
+    prof = make_mission("FT1", params, minutes=0.4, seed=13)
+    a, b = forward(prof, params), forward(prof, pb)
+    mov = b["solved"] & b["four_wd"]
+    te = np.asarray(brixius_traction_efficiency(b["slip"], params.traction.Bn))
+    P_axle = b["T_pin"] * b["omega_pin"] * params.driveline.eta_m**params.driveline.n_gears_4wd
+    np.testing.assert_allclose((b["F_d"] * b["V_grd"])[mov], (te * P_axle)[mov], rtol=1e-9, atol=1e-6)
+    ok = mov & ~a["reduced"] & ~b["reduced"] & (a["F_d"] > 20e3)
+    assert ok.sum() > 100
+    assert not np.allclose(a["T_pin"][ok], b["T_pin"][ok], rtol=1e-3)  # same force, another pinion torque

@@ -211,3 +211,26 @@ def test_write_log_is_atomic_and_checks_the_format(sim, logs, tmp_path):
         write_log(frames, tmp_path / "x.trc", "trc")
     out = write_log(frames.take(slice(0, 500)), tmp_path / "x.blf", "blf")
     assert out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["x.blf"]
+
+
+def test_wft_channels_decode_from_the_log(sim, logs):
+    from jaxcvt.sim.wft import wft_from_log
+
+    _, truth, wft = sim
+    _, paths = logs
+    for fmt in ("blf", "candump"):
+        df = wft_from_log(paths[fmt])
+        t = df["time"].to_numpy() - LOG_START
+        assert df["time"].iloc[0] > LOG_START - 1 and len(df) == truth["time"].size
+        i = np.minimum((t * FS + 1e-4).astype(int), truth["time"].size - 1)
+        for ch in ("F_x_FL", "F_x_FR", "F_x_RL", "F_x_RR"):
+            np.testing.assert_allclose(df[ch], wft[ch][i], atol=2.5 * (1 + 1e-6))
+
+
+def test_a_log_without_wft_frames_is_a_clear_error(logs):
+    from jaxcvt.sim.wft import wft_from_frames
+
+    frames, _ = logs
+    eec1 = frames.take(frames.arbitration_id == 0x0CF00400)
+    with pytest.raises(JaxcvtError, match="no wheel-force-transducer frames"):
+        wft_from_frames(eec1)

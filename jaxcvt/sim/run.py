@@ -53,9 +53,13 @@ def write_truth(result: ForwardResult, path: Path, *, meta: dict[str, object]) -
     return path
 
 
-def write_wft_csv(time: np.ndarray, wft: dict[str, np.ndarray], path: Path) -> Path:
-    """The WFT sidecar: ``time,F_x_FL,F_x_FR,F_x_RL,F_x_RR`` (s, N), 100 Hz."""
-    df = pd.DataFrame({"time": time, **{k: wft[k] for k in ("F_x_FL", "F_x_FR", "F_x_RL", "F_x_RR")}})
+def write_wft_csv(time: np.ndarray, wft: dict[str, np.ndarray], path: Path, *, start: float = LOG_START) -> Path:
+    """The WFT sidecar: ``time,F_x_FL,F_x_FR,F_x_RL,F_x_RR`` (s, N), 100 Hz.
+
+    ``time`` is on the log's clock (``start`` + truth time, like the frames), so the sidecar lines up
+    with estimates made from the log (``jaxcvt validate --measured``).
+    """
+    df = pd.DataFrame({"time": start + time, **{k: wft[k] for k in ("F_x_FL", "F_x_FR", "F_x_RL", "F_x_RR")}})
     tmp = _atomic(path)
     try:
         df.to_csv(tmp, index=False, float_format="%.2f")

@@ -386,9 +386,16 @@ def _fix_asc_date(path: Path, start: float) -> None:
     os.replace(fixed, path)
 
 
-def write_log(frames: FrameTable, path: str | Path, fmt: str, *, start: float = LOG_START) -> Path:
-    """Write ``frames`` (timestamps relative) to ``path`` in ``fmt`` (``FORMATS``), atomically."""
+def write_log(frames: FrameTable, path: str | Path, fmt: str, *, start: float | None = None) -> Path:
+    """Write ``frames`` to ``path`` in ``fmt`` (``FORMATS``), atomically.
+
+    ``start`` is added to the timestamps; by default :data:`LOG_START` for relative frames (as
+    :func:`build_frames` makes them) and 0 for frames already on an epoch clock (read from a log).
+    """
     import can
+
+    if start is None:
+        start = LOG_START if len(frames) == 0 or frames.timestamp[0] < 1e8 else 0.0
 
     if fmt not in FORMATS:
         raise JaxcvtError(f"unknown log format {fmt!r}; choose one of {', '.join(FORMATS)}")
