@@ -31,7 +31,7 @@ def register(subparsers: Any) -> None:
     t.add_argument("--select", action="store_true", help="use the sizes the sweep file selects instead of the seed's")
     t.add_argument("--sweep-file", type=Path, default=Path("out/nets_sweep.json"), help="sweep results for --select")
     t.add_argument("--net", action="append", default=None, help="train only this net (repeatable)")
-    t.add_argument("--max-train", type=int, default=200_000, help="training rows used per fit (0: all of the 70 %%)")
+    t.add_argument("--max-train", type=int, default=100_000, help="training rows used per fit (0: all of the 70 %%)")
     t.add_argument("--epochs", type=int, default=1000, help="epoch cap (trainlm default 1000)")
     t.add_argument("--seed", type=int, default=0, help="initialisation seed")
     t.set_defaults(func=handler_train)

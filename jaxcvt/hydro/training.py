@@ -107,7 +107,7 @@ def train_nets(
     cfg: LMConfig | None = None,
     *,
     names: Sequence[str] = NET_NAMES,
-    max_train: int | None = 200_000,
+    max_train: int | None = 100_000,
     init_seed: int = 0,
     maps_digest: str = "",
     progress: Callable[[str, int, float, float, float], None] | None = None,
