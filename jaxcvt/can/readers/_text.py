@@ -111,9 +111,9 @@ def tokenize(
     not_space = (~_IS_SPACE[buf]).view(np.int8)
     edges = np.flatnonzero(np.diff(not_space, prepend=np.int8(0), append=np.int8(0)))
     tok_start, tok_end = edges[0::2], edges[1::2]
-    # the line of a token: newlines before it (every line of buf is in `starts`)
-    line = np.cumsum(buf == 10, dtype=np.int32)[tok_start] if tok_start.size else np.zeros(0, np.int32)
+    # each line's first token; a token's line by repeating line numbers (tokens and lines are sorted)
     first = np.searchsorted(tok_start, starts)
+    line = np.repeat(np.arange(n, dtype=np.int64), np.diff(first, append=tok_start.size))
     rank = np.arange(tok_start.size) - first[line]
     count = np.bincount(line, minlength=n).astype(np.int64)
     max_tokens = max(1, min(max_tokens, int(count.max()) if n else 1))
@@ -332,15 +332,27 @@ def parse_decimal(
     val = mant / _POW10[np.minimum(frac, 22)]
     val = np.where(neg, -val, val)
     ok = simple.copy()
-    # The rare long or exotic number: Python's float() on just that field.
+    # Long or exotic numbers (17+ digits, exponents): numpy's string-to-float cast, which is
+    # correctly rounded like float(); per field with float() only if some field is not a number.
     slow = ~simple & (width >= 1) & (width <= 64) & (_FLOAT_CHARS[ch] | ~active).all(axis=1)
-    for i in np.flatnonzero(slow):
-        text = bytes(buf[start[i] : end[i]])
+    idx = np.flatnonzero(slow)
+    if idx.size:
+        wmax = int(width[idx].max())
+        raw = gather(buf, start[idx], wmax, pad=0)
+        raw = np.where(np.arange(wmax)[None, :] < width[idx][:, None], raw, 0).astype(np.uint8)
+        fields = np.ascontiguousarray(raw).view(f"S{wmax}").reshape(-1)
         try:
-            val[i] = float(text)
-            ok[i] = bool(np.isfinite(val[i]))
+            vals = fields.astype(np.float64)
+            val[idx] = vals
+            ok[idx] = np.isfinite(vals)
         except ValueError:
-            ok[i] = False
+            for i in idx:
+                text = bytes(buf[start[i] : end[i]])
+                try:
+                    val[i] = float(text)
+                    ok[i] = bool(np.isfinite(val[i]))
+                except ValueError:
+                    ok[i] = False
     return val, ok
 
 
@@ -357,8 +369,12 @@ def split_fields(
     """
     n = starts.size
     seps = np.flatnonzero(buf == sep)
-    line = np.searchsorted(starts, seps, side="right") - 1
-    inside = (line >= 0) & (seps < ends[np.maximum(line, 0)])
+    if starts.size and starts[0] == 0:
+        # every line of buf is in `starts` (line_bounds): repeat line numbers over the sorted separators
+        line = np.repeat(np.arange(n, dtype=np.int64), np.diff(np.searchsorted(seps, starts), append=seps.size))
+    else:
+        line = np.searchsorted(starts, seps, side="right") - 1
+    inside = (line >= 0) & (line < n) & (seps < ends[np.clip(line, 0, max(n - 1, 0))])
     seps, line = seps[inside], line[inside]
     first = np.searchsorted(seps, starts)
     rank = np.arange(seps.size) - first[line]

@@ -22,6 +22,7 @@ from jaxtyping import Int64
 
 from ..frames import FrameTable
 from ._base import ReadContext
+from ._text import iter_text_blocks, line_bounds, parse_decimal, parse_hex, token_bytes, tokenize
 from .reference import from_messages
 
 __all__ = ["read_chunks"]
@@ -29,69 +30,191 @@ __all__ = ["read_chunks"]
 CHUNK = 50_000
 
 
+def _slow_lines(
+    reader: Any, lines: list[tuple[int, str]], ctx: ReadContext
+) -> Iterator[tuple[FrameTable, Int64[np.ndarray, " n"]]]:
+    """Lines through python-can's TRC line parser, one ``Message`` each."""
+    msgs: list[Any] = []
+    locs: list[int] = []
+    for n, raw in lines:
+        line = raw.strip()
+        if not line or line.startswith(";"):
+            ctx.report.skipped += 1
+            continue
+        try:
+            cols = tuple(line.split(maxsplit=reader._num_columns))
+            msg = reader._parse_cols(cols)
+        except (ValueError, IndexError, KeyError, OverflowError) as exc:
+            ctx.bad(f"line {n}", f"not a TRC frame line ({type(exc).__name__}: {exc})")
+            continue
+        if msg is None:
+            if _known_other_record(reader, cols):
+                ctx.report.skipped += 1
+            else:
+                ctx.bad(f"line {n}", f"not a TRC record (unknown type in {line[:40]!r})")
+            continue
+        if (msg.dlc > 15 and not msg.is_fd) or len(msg.data) > 64 or msg.arbitration_id > 0x1FFFFFFF:
+            ctx.bad(f"line {n}", f"impossible frame (DLC {msg.dlc}, {len(msg.data)} data bytes)")
+            continue
+        msgs.append(msg)
+        locs.append(n)
+        if len(msgs) >= CHUNK:
+            yield from_messages(msgs, fmt="trc"), np.array(locs, dtype=np.int64)
+            msgs, locs = [], []
+    if msgs:
+        yield from_messages(msgs, fmt="trc"), np.array(locs, dtype=np.int64)
+
+
+_V2_FRAME_TYPES = (b"DT", b"FD", b"FB", b"FE", b"BI", b"RR")
+_V2_FD_TYPES = (b"FD", b"FB", b"FE", b"BI")
+_LEN_TO_DLC = np.full(65, -1, dtype=np.int64)
+_LEN_TO_DLC[[0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64]] = np.arange(16)
+_DLC_TO_LEN = np.array([0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64], dtype=np.int64)
+
+
+def _parse_v2_block(
+    buf: np.ndarray, first_line: int, reader: Any
+) -> tuple[FrameTable, Int64[np.ndarray, " n"], np.ndarray, np.ndarray, np.ndarray]:
+    """TRC 2.x frame lines with numpy: (frames, their lines, handled mask, starts, ends).
+
+    A line is handled here only when it is a plain frame record that parses completely, exactly as
+    python-can's ``_parse_msg_v2_x`` reads it; every other line goes to python-can's line parser.
+    """
+    starts, ends = line_bounds(buf)
+    n = starts.size
+    line_no = first_line + np.arange(n, dtype=np.int64)
+    cols = reader.columns
+    n_cols = reader._num_columns + 1
+    ts_, te_, count = tokenize(buf, starts, n_cols + 64)
+    ntk = ts_.shape[1]
+    size = buf.size
+    at = lambda p: buf[np.clip(p, 0, size - 1)]  # noqa: E731
+    none = np.zeros(n, bool)
+    if "D" not in cols or cols["D"] != n_cols - 1 or ntk < n_cols - 1 or not n:
+        return FrameTable.empty(), np.zeros(0, np.int64), none, starts, ends
+
+    def col(name: str) -> tuple[np.ndarray, np.ndarray]:
+        k = cols[name]
+        return ts_[:, k], te_[:, k]
+
+    s_t, e_t = col("T")
+    t0, t1 = at(s_t), at(s_t + 1)
+    two = e_t - s_t == 2
+    kind = (t0.astype(np.uint16) << 8) | t1
+    code = lambda b: (b[0] << 8) | b[1]  # noqa: E731
+    is_frame = two & np.isin(kind, [code(t) for t in _V2_FRAME_TYPES])
+    is_fd = two & np.isin(kind, [code(t) for t in _V2_FD_TYPES])
+    is_remote = two & (kind == code(b"RR"))
+    ok = is_frame & (count >= n_cols - 1) & (at(starts) != ord(";"))
+    s_o, e_o = col("O")
+    t_ms, t_ok = parse_decimal(buf, np.maximum(s_o, 0), np.maximum(e_o, 0), where=ok)
+    ok &= t_ok
+    s_i, e_i = col("I")
+    ident, id_ok = parse_hex(buf, np.maximum(s_i, 0), np.maximum(e_i, 0), 8)
+    ok &= id_ok & (ident <= 0x1FFFFFFF)
+    extended = (e_i - s_i) > 4  # python-can's rule
+    s_d, e_d = col("d")
+    is_rx = (e_d - s_d == 2) & (at(s_d) == ord("R")) & (at(s_d + 1) == ord("x"))
+    if "B" in cols:
+        s_b, e_b = col("B")
+        bus, b_ok = parse_decimal(buf, np.maximum(s_b, 0), np.maximum(e_b, 0), where=ok)
+        ok &= b_ok & (bus == np.floor(bus)) & (bus >= 0) & (bus <= 32767)
+        channel = np.where(ok, bus, 0).astype(np.int64)
+    else:
+        channel = np.ones(n, np.int64)
+    if "l" in cols:
+        s_l, e_l = col("l")
+        length_v, l_ok = parse_decimal(buf, np.maximum(s_l, 0), np.maximum(e_l, 0), where=ok)
+        ok &= l_ok & (length_v == np.floor(length_v)) & (length_v >= 0) & (length_v <= 64)
+        length_v = np.where(ok, length_v, 0).astype(np.int64)
+        dlc = _LEN_TO_DLC[np.clip(length_v, 0, 64)]
+        ok &= dlc >= 0
+    elif "L" in cols:
+        s_l, e_l = col("L")
+        dlc_v, l_ok = parse_decimal(buf, np.maximum(s_l, 0), np.maximum(e_l, 0), where=ok)
+        ok &= l_ok & (dlc_v == np.floor(dlc_v)) & (dlc_v >= 0) & (dlc_v <= 15)
+        dlc = np.where(ok, dlc_v, 0).astype(np.int64)
+    else:
+        return FrameTable.empty(), np.zeros(0, np.int64), none, starts, ends
+    # data: python-can takes bytes.fromhex of the rest of the line when dlc > 0 and not remote
+    first_data = n_cols - 1
+    n_data = np.where((dlc > 0) & ~is_remote, np.maximum(count - first_data, 0), 0)
+    ok &= np.where(is_fd, n_data <= 64, n_data <= 8) & (count <= ntk)
+    width = 64 if bool((is_fd & ok).any()) else 8
+    data, valid = token_bytes(buf, ts_, te_, first_data, width)
+    need = np.arange(width)[None, :] < n_data[:, None]
+    ok &= ~(need & ~valid).any(axis=1)
+    # python-can keeps no data for a DLC of 0 but takes an empty rest for a DLC > 0 (no bytes)
+    ok &= (dlc == 0) | is_remote | (n_data > 0) | (count == first_data)
+    rows = np.flatnonzero(ok)
+    data = np.where(need, data, 0).astype(np.uint8)
+    table = FrameTable(
+        timestamp=t_ms[rows] / 1000.0 + float(reader._start_time),
+        arbitration_id=ident[rows].astype(np.uint32),
+        is_extended=extended[rows],
+        dlc=dlc[rows].astype(np.uint8),
+        length=n_data[rows].astype(np.uint8),
+        data=np.ascontiguousarray(data[rows]),
+        channel=channel[rows].astype(np.int16),
+        is_error=np.zeros(rows.size, bool),
+        is_remote=is_remote[rows],
+        is_fd=is_fd[rows],
+        is_rx=is_rx[rows],
+    )
+    return table, line_no[rows], ok, starts, ends
+
+
 def read_chunks(stream: BinaryIO, ctx: ReadContext) -> Iterator[tuple[FrameTable, Int64[np.ndarray, " n"]]]:
     """Frame tables (and line numbers) of a TRC trace."""
     import can
+    from can.io.trc import TRCFileVersion
 
-    text = io.TextIOWrapper(stream, encoding="latin-1", newline=None)
     # python-can logs every unsupported line type at INFO and every unparsable one at WARNING;
     # damage is reported through ctx instead.
     log = logging.getLogger("can.io.trc")
     old_level = log.level
     log.setLevel(logging.ERROR)
     try:
+        # the header: ';' lines, then the first record (python-can's _extract_header reads it)
+        head: list[bytes] = []
+        while True:
+            raw = stream.readline()
+            if not raw:
+                break
+            head.append(raw)
+            if not raw.strip().startswith(b";"):
+                break
+        ctx.bytes_read += sum(len(h) for h in head)
+        text = io.StringIO(b"".join(head).decode("latin-1"))
         reader: Any = can.TRCReader(text)
-        # python-can's header parser consumes lines until the first non-comment one and returns it
-        lines_before = _LineCounter(text)
-        reader.file = lines_before
         try:
             first = reader._extract_header()
-        except (ValueError, NotImplementedError) as exc:
-            raise ctx.error(f"line {lines_before.count}", f"bad TRC header ({exc})", "") from None
-        msgs: list[Any] = []
-        locs: list[int] = []
-        line_no = lines_before.count
-        pending = [(line_no, first)] if first else []
-
-        def lines() -> Iterator[tuple[int, str]]:
-            yield from pending
-            n = line_no
-            for raw in text:
-                n += 1
-                yield n, raw
-
-        for n, raw in lines():
-            line = raw.strip()
-            if not line or line.startswith(";"):
-                ctx.report.skipped += 1
-                continue
-            try:
-                cols = tuple(line.split(maxsplit=reader._num_columns))
-                msg = reader._parse_cols(cols)
-            except (ValueError, IndexError, KeyError, OverflowError) as exc:
-                ctx.bad(f"line {n}", f"not a TRC frame line ({type(exc).__name__}: {exc})")
-                continue
-            if msg is None:
-                if _known_other_record(reader, cols):
-                    ctx.report.skipped += 1
-                else:
-                    ctx.bad(f"line {n}", f"not a TRC record (unknown type in {line[:40]!r})")
-                continue
-            if (msg.dlc > 15 and not msg.is_fd) or len(msg.data) > 64 or msg.arbitration_id > 0x1FFFFFFF:
-                ctx.bad(f"line {n}", f"impossible frame (DLC {msg.dlc}, {len(msg.data)} data bytes)")
-                continue
-            msgs.append(msg)
-            locs.append(n)
-            if len(msgs) >= CHUNK:
-                yield from_messages(msgs, fmt="trc"), np.array(locs, dtype=np.int64)
-                msgs, locs = [], []
-        if msgs:
-            yield from_messages(msgs, fmt="trc"), np.array(locs, dtype=np.int64)
-    except UnicodeDecodeError as exc:  # latin-1 decodes every byte; kept for other encodings
-        raise ctx.error("text", f"cannot decode ({exc})") from None
+        except (ValueError, NotImplementedError, IndexError) as exc:
+            raise ctx.error(f"line {len(head)}", f"bad TRC header ({exc})", "") from None
+        ctx.report.skipped += len(head) - (1 if first else 0)
+        if first:
+            yield from _slow_lines(reader, [(len(head), first)], ctx)
+        offset = len(head)
+        vectorised = reader.file_version in (TRCFileVersion.V2_0, TRCFileVersion.V2_1)
+        for buf, first_line in iter_text_blocks(stream, ctx):
+            if vectorised:
+                table, locs, handled, starts, ends = _parse_v2_block(buf, first_line + offset, reader)
+            else:
+                starts, ends = line_bounds(buf)
+                table, locs, handled = FrameTable.empty(), np.zeros(0, np.int64), np.zeros(starts.size, bool)
+            rest = np.flatnonzero(~handled)
+            slow = [(first_line + offset + int(i), bytes(buf[starts[i] : ends[i]]).decode("latin-1")) for i in rest]
+            parts = [(table, locs)] if len(table) else []
+            parts.extend(_slow_lines(reader, slow, ctx))
+            if len(parts) == 1:
+                yield parts[0]
+            elif parts:
+                both = FrameTable.concat([t for t, _ in parts])
+                locs_all = np.concatenate([loc for _, loc in parts])
+                order = np.argsort(locs_all, kind="stable")
+                yield both.take(order), locs_all[order]
     finally:
         log.setLevel(old_level)
-        text.detach()
 
 
 #: TRC record types that are not CAN frames (status, error counter, error frame, event; v1.x warnings)
@@ -115,21 +238,3 @@ def _known_other_record(reader: Any, cols: tuple[str, ...]) -> bool:
     except (IndexError, KeyError):
         return False
     return kind in _OTHER_TYPES
-
-
-class _LineCounter:
-    """An iterator over a text stream that counts the lines it handed out."""
-
-    def __init__(self, text: io.TextIOWrapper) -> None:
-        self.text = text
-        self.count = 0
-
-    def __iter__(self) -> _LineCounter:
-        return self
-
-    def __next__(self) -> str:
-        line = self.text.readline()
-        if not line:
-            raise StopIteration
-        self.count += 1
-        return line
