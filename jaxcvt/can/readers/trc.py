@@ -1,13 +1,14 @@
-"""TRC (PEAK-System PCAN-View / PCAN-Explorer trace), through python-can's line parser.
+"""TRC (PEAK-System PCAN-View / PCAN-Explorer trace): numpy for 2.x frame lines, python-can for the rest.
 
 python-can's ``TRCReader`` reads the header (``;$FILEVERSION``, ``;$STARTTIME``, ``;$COLUMNS``;
-versions 1.0, 1.1, 1.3, 2.0 and 2.1) and turns each line into a ``Message``; this module feeds it
-the file line by line, so that a line python-can cannot parse becomes a bad line with its number
-(python-can itself stops with an exception), and converts the messages to columns every 50,000
-frames. The per-frame Python cost is python-can's (the brief allows it for TRC: measured in
-``docs/formats.md``). Times are python-can's: the offset in ms / 1000 plus the start time
-(versions >= 1.1). ``channel`` is the TRC's bus number, as python-can reports it (1 when the
-format has none).
+versions 1.0, 1.1, 1.3, 2.0 and 2.1). Frame records of versions 2.0/2.1 (types DT, FD, FB, FE, BI,
+RR) are read with numpy over byte blocks, field by field as python-can's ``_parse_msg_v2_x`` reads
+them; any other line (versions 1.x, other record types, anything that does not parse) goes through
+python-can's own line parser, one line at a time, so that a line it cannot parse becomes a bad line
+with its number (python-can itself stops with an exception). Times are python-can's: the offset in
+ms / 1000 plus the start time. ``channel`` is the TRC's bus number, as python-can reports it (1
+when the format has none); an identifier of more than four hex digits is extended (python-can's
+rule).
 """
 
 from __future__ import annotations
