@@ -119,3 +119,17 @@ def test_iter_log_chunks_join_to_read_log(can_data: Path, name: str) -> None:
     assert all(len(c) <= 1000 for c in chunks)
     assert sum(len(c) for c in chunks) == len(whole) == rep.frames
     assert FrameTable.concat(chunks).equals(whole)
+
+
+def test_mf4_groups_merged_chunk_by_chunk(can_data: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """css-asammdf-basics has two data-frame groups: merged in small record chunks, still python-can's order."""
+    from jaxcvt.can.readers import mf4
+
+    path = can_data / "css-asammdf-basics.MF4"
+    whole = read_log(path)
+    monkeypatch.setattr(mf4, "RECORDS_PER_CHUNK", 997)
+    chunked = list(iter_log(path, chunk_frames=5000))
+    joined = FrameTable.concat(chunked)
+    assert joined.equals(whole)
+    assert joined.equals(python_can_frames(path, fmt="mf4"))
+    assert len(set(joined.channel.tolist())) == 2  # frames of both groups, interleaved
