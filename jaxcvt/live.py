@@ -745,10 +745,16 @@ def run_live(
     status_every_s: float = 10.0,
     lag_warn_s: float = 0.5,
     reader_opts: dict[str, Any] | None = None,
+    merge_frames: int = 1 << 16,
 ) -> LiveStats:
     """Read ``bus`` and estimate until ``stop`` is set, ``duration_s`` passes, or ``until_done(reader)`` is
     true with nothing left to process (the replay's end). ``on_start`` runs once the reader listens.
-    Returns the run's counts; bad data on the bus is counted and reported, never raised."""
+    Returns the run's counts; bad data on the bus is counted and reported, never raised.
+
+    Whatever has queued up while a batch was processed is merged into the next one (up to
+    ``merge_frames`` frames): the fixed cost of a pull is paid once per merged batch, so a busy
+    bus makes the batches larger instead of the queue longer.
+    """
     stop = stop or threading.Event()
     reader = BusReader(bus, **(reader_opts or {}))
     lat = LatencyTracker(estimator.fs)
@@ -800,7 +806,7 @@ def run_live(
             except queue.Empty:
                 batch = None
             if batch is not None:
-                process(batch)
+                process(_merge_queued(batch, reader.queue, merge_frames))
             now = time.perf_counter()
             if reader.frames_dropped > last_drop_note:
                 say(f"estimation fell behind: {reader.frames_dropped} frames dropped so far (reader queue full)")
@@ -829,7 +835,7 @@ def run_live(
         reader.stop()
         while True:  # drain until the reader has handed over its last batch and ended
             try:
-                process(reader.queue.get(timeout=0.05))
+                process(_merge_queued(reader.queue.get(timeout=0.05), reader.queue, merge_frames))
             except queue.Empty:
                 if not reader.is_alive() and reader.queue.empty():
                     break
@@ -860,6 +866,21 @@ def run_live(
     if reader.bus_errors:
         say(f"{reader.bus_errors} interface errors (last: {reader.last_error})")
     return stats
+
+
+def _merge_queued(first: Batch, q: queue.Queue[Batch], max_frames: int) -> Batch:
+    """``first`` and the batches queued behind it, as one batch of at most about ``max_frames`` frames."""
+    if q.empty() or len(first.rows) >= max_frames:
+        return first
+    rows, arrival = list(first.rows), list(first.arrival)
+    while len(rows) < max_frames:
+        try:
+            b = q.get_nowait()
+        except queue.Empty:
+            break
+        rows.extend(b.rows)
+        arrival.extend(b.arrival)
+    return Batch(rows, arrival)
 
 
 # --------------------------------------------------------------------------- replay
