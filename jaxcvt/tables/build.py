@@ -121,11 +121,15 @@ def _params_attrs(params: Params) -> dict[str, Any]:
         "eta_m": dl.eta_m,
         "n_gears_2wd": dl.n_gears_2wd,
         "n_gears_4wd": dl.n_gears_4wd,
+        # the engine's full-load curve (not table-shaping; for derived figures such as maximum power)
+        "engine_full_load_speed": np.asarray(params.engine.full_load_speed, dtype=np.float64),
+        "engine_full_load_torque": np.asarray(params.engine.full_load_torque, dtype=np.float64),
+        "engine_P_max": params.engine.P_max,
     }
     summary = getattr(tmodel, "model_summary", None)
     if summary is not None:
         for k, v in summary(params).items():
-            if isinstance(v, int | float | str | bool | np.generic):
+            if isinstance(v, int | float | str | bool | np.generic) and str(k) not in attrs:
                 attrs[str(k)] = v
     return attrs
 

@@ -11,7 +11,9 @@ this module only applies it from outside (architecture.md):
 * two passes (model-notes section 8): every point first runs with a low iteration cap; the
   few that have not converged are gathered into dense batches and solved again from scratch
   with the full cap. A point that converged in the first pass stopped by the same rule it
-  would have stopped by under the full cap, so the result equals a single pass exactly;
+  would have stopped by under the full cap, so the result equals a single pass exactly.
+  The cap is the Model's ``max_iter`` array, so every pass runs the same compiled program
+  on fixed-size chunks (one compile per build);
 * blocks are ordered lam-major (all (T_ice, omega_ice) of one lam together), so the slow
   lam values (geared neutral, the pinion's standstill) fill their own batches.
 """
@@ -19,7 +21,7 @@ this module only applies it from outside (architecture.md):
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple, Protocol
 
@@ -109,7 +111,8 @@ class GridSolver:
         batch_size: int,
         max_iter: int,
         first_pass_max_iter: int | None = 12,
-        second_pass_batches: int = 4,
+        chunk_batches: int = 16,
+        pass_caps: Sequence[int] | None = None,
         devices: list[Any] | None = None,
     ) -> None:
         self.model = model
@@ -120,14 +123,26 @@ class GridSolver:
         self.max_iter = int(max_iter)
         cap = self.max_iter if first_pass_max_iter is None else min(int(first_pass_max_iter), self.max_iter)
         self.first_cap = cap
-        #: points per second-pass call (a multiple of the quantum)
-        self.second_chunk = max(1, int(second_pass_batches)) * self.batch_size * self.n_dev
-        self.stats = SolveStats(first_pass_max_iter=cap, max_iter=self.max_iter, n_devices=self.n_dev)
-        self._full = self._make(self.max_iter)
-        self._first = self._make(cap) if cap < self.max_iter else self._full
+        #: iteration caps of the passes, ascending, the last one the full cap
+        caps = [cap] if pass_caps is None else sorted({min(int(c), self.max_iter) for c in pass_caps})
+        self.caps = (*(c for c in caps if c < self.max_iter), self.max_iter)
+        self.first_cap = self.caps[0]
+        #: points per call in every pass: whole batches on every device
+        self.chunk = max(1, int(chunk_batches)) * self.batch_size * self.n_dev
+        self.stats = SolveStats(first_pass_max_iter=self.first_cap, max_iter=self.max_iter, n_devices=self.n_dev)
+        # The cap is a field of the solver's Model (a traced array): one compiled program serves
+        # every pass. A point function without such a model gets one static-cap program per pass.
+        fields = getattr(model, "_fields", ())
+        if "max_iter" in fields:
+            dt = np.asarray(model.max_iter).dtype
+            self._models = [model._replace(max_iter=np.asarray(c, dtype=dt)) for c in self.caps]
+            self._fns = [self._make(None)] * len(self.caps)
+        else:
+            self._models = [model] * len(self.caps)
+            self._fns = [self._make(c) for c in self.caps]
         self._compiled: dict[tuple[int, int], Callable[..., Any]] = {}
 
-    def _make(self, max_iter: int) -> Callable[..., Any]:
+    def _make(self, max_iter: int | None) -> Callable[..., Any]:
         point_fn = self.point_fn
         batch = self.batch_size
 
@@ -152,19 +167,20 @@ class GridSolver:
 
     @property
     def quantum(self) -> int:
-        """Point counts are padded to a multiple of this (one batch per device)."""
+        """Chunks are padded to a multiple of this (one batch on every device)."""
         return self.batch_size * self.n_dev
 
-    def _call(self, which: str, T: np.ndarray, W: np.ndarray, L: np.ndarray, S: np.ndarray) -> Any:
-        fn = self._first if which == "first" else self._full
+    def _call(self, which: int, T: np.ndarray, W: np.ndarray, L: np.ndarray, S: np.ndarray) -> Any:
+        fn = self._fns[which]
+        model = self._models[which]
         key = (id(fn), T.shape[0])
         compiled = self._compiled.get(key)
         if compiled is None:
             t0 = time.perf_counter()
-            compiled = fn.lower(self.model, T, W, L, S).compile()
+            compiled = fn.lower(model, T, W, L, S).compile()
             self.stats.compile_s += time.perf_counter() - t0
             self._compiled[key] = compiled
-        return compiled(self.model, T, W, L, S)
+        return compiled(model, T, W, L, S)
 
     def solve(
         self,
@@ -173,23 +189,32 @@ class GridSolver:
         L: Float[np.ndarray, " n"],
         S: Int[np.ndarray, " n"],
     ) -> dict[str, np.ndarray]:
-        """Solve ``n`` points (n a multiple of :attr:`quantum`); every PointState field as a NumPy array."""
+        """Solve ``n`` points (any n; chunks are padded); every PointState field as a NumPy array."""
         t_start = time.perf_counter()
         n = T.shape[0]
-        first = jax.device_get(self._call("first", T, W, L, S))
-        out = {name: np.array(v) for name, v in first._asdict().items()}
-        if self._first is not self._full:
-            todo = np.flatnonzero(~out["converged"])
-            # Fixed-size chunks of the gathered points: one shape, one compile, dense batches.
-            chunk = min(self.second_chunk, -(-n // self.quantum) * self.quantum)
+        q = self.quantum
+        chunk = min(self.chunk, -(-n // q) * q)  # one shape per n: the blocks of a build share it
+        out: dict[str, np.ndarray] = {}
+        todo = np.arange(n)
+        for p in range(len(self.caps)):
+            if p == 1:
+                self.stats.n_second_pass += int(todo.size)
+            # Dispatch every chunk of this pass first (JAX runs them asynchronously), then collect.
+            pending = []
             for c0 in range(0, todo.size, chunk):
                 part = todo[c0 : c0 + chunk]
                 idx = np.concatenate([part, np.full(chunk - part.size, part[0], dtype=part.dtype)])
-                second = jax.device_get(self._call("full", T[idx], W[idx], L[idx], S[idx]))
-                for name, v in second._asdict().items():
-                    out[name][part] = np.asarray(v)[: part.size]
                 self.stats.n_padded += int(chunk - part.size)
-            self.stats.n_second_pass += int(todo.size)
+                pending.append((part, self._call(p, T[idx], W[idx], L[idx], S[idx])))
+            for part, res in pending:
+                got = jax.device_get(res)._asdict()
+                if not out:
+                    out = {name: np.empty(n, dtype=np.asarray(v).dtype) for name, v in got.items()}
+                for name, v in got.items():
+                    out[name][part] = np.asarray(v)[: part.size]
+            todo = np.flatnonzero(~out["converged"])
+            if todo.size == 0:
+                break
         self.stats.n_points += n
         self.stats.solve_s += time.perf_counter() - t_start
         return out
@@ -205,12 +230,14 @@ def iter_stage_blocks(
     dtype: Any,
     block_points: int = 1 << 19,
     on_block: Callable[[int], None] | None = None,
+    sort: bool = True,
 ) -> Iterator[BlockResult]:
     """Solve the whole grid, stage by stage, in blocks of T_ice rows; yield each block on the table layout.
 
     ``stage_indices`` are the solver's 0-based stage indices; the yielded ``stage`` is 1-based.
     Every block has the same padded size (the last block repeats its last T_ice row), so the
-    solve compiles once.
+    solve compiles once. With ``sort``, the points of a block are solved in the order of the
+    iteration counts of the previous block's last T_ice row (results are put back in place).
     """
     nT, nW, nL = T_ice.size, omega_ice.size, lam.size
     plane = nW * nL
@@ -223,12 +250,20 @@ def iter_stage_blocks(
     Wc = np.asarray(omega_ice, dtype=np_dtype)
     Lc = np.asarray(lam, dtype=np_dtype)
     for s_index in stage_indices:
+        predicted: np.ndarray | None = None  # iterations of the previous block's last row, (nL, nW)
         for t0 in range(0, nT, rows):
             t1 = min(t0 + rows, nT)
             t_rows = np.concatenate([Tc[t0:t1], np.full(rows - (t1 - t0), Tc[t1 - 1], dtype=np_dtype)])
             # lam-major: index order (lam, T, W), W fastest.
             Lg, Tg, Wg = np.meshgrid(Lc, t_rows, Wc, indexing="ij")
             flat = [a.ravel() for a in (Tg, Wg, Lg)]
+            order = None
+            if sort and predicted is not None:
+                # The grid is smooth in T_ice: the previous row's iteration counts predict this block's, so
+                # sorting by them fills each batch with points that stop together.
+                pred = np.broadcast_to(predicted[:, None, :], (nL, rows, nW)).ravel()
+                order = np.argsort(pred, kind="stable")
+                flat = [a[order] for a in flat]
             pad = n_block - flat[0].size
             if pad:
                 flat = [np.concatenate([a, np.full(pad, a[-1], dtype=np_dtype)]) for a in flat]
@@ -236,8 +271,14 @@ def iter_stage_blocks(
             res = solver.solve(flat[0], flat[1], flat[2], S)
             fields = {}
             for name, v in res.items():
-                v = v[: rows * plane].reshape(nL, rows, nW).transpose(1, 2, 0)
+                v = v[: rows * plane]
+                if order is not None:
+                    v_sorted, v = v, np.empty_like(v)
+                    v[order] = v_sorted
+                v = v.reshape(nL, rows, nW).transpose(1, 2, 0)
                 fields[name] = np.ascontiguousarray(v[: t1 - t0])
+            if "iterations" in fields:
+                predicted = fields["iterations"][t1 - t0 - 1].T.copy()  # (nW, nL) -> (nL, nW)
             if on_block is not None:
                 on_block((t1 - t0) * plane)
             yield BlockResult(stage=s_index + 1, t0=t0, fields=fields)

@@ -1,0 +1,129 @@
+"""Tables suite: the JAX grid solve against the plain-Python reference solver, in one run.
+
+Figures (float32 at the top level, float64 under ``float64``):
+
+* ``jax_points_per_s``: grid points solved per second by the two-pass jit/lax.map solve of the
+  whole default grid (every stage, nets in the loop), compile time excluded (``compile_s``);
+  ``jax_points_per_s_incl_compile`` includes it;
+* ``reference_points_per_s``: :func:`jaxcvt.transmission.reference.solve_point_reference` on a
+  random subsample of the same grid (the per-point Python algorithm), extrapolated;
+* ``speedup`` = jax / reference, measured in the same run;
+* ``single_pass_points_per_s`` (non-quick): one pass with the full cap, on stage 1 only, to show
+  what the two-pass scheme gains (``two_pass_gain``, the same stage two-pass);
+* ``build_s`` (non-quick): ``build_tables`` of the default table, HDF5 writing and the inverse
+  included (the wall time of ``jaxcvt tables build``).
+
+``--quick`` solves a 41 x 41 subgrid of (T_ice, omega_ice) with every lam and stage.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def _solve_grid(params: Any, dtype: str, axes: Any, stages: list[int], first_cap: int | None) -> dict[str, Any]:
+    import jax
+
+    from jaxcvt.hydro.snn import load_nets
+    from jaxcvt.tables.engine import GridSolver, iter_stage_blocks, to_device_dtype
+    from jaxcvt.transmission.model import make_model, solve_point
+
+    jd = to_device_dtype(dtype)
+    model = make_model(params, load_nets(dtype=jd), dtype=jd)
+    solver = GridSolver(
+        model, solve_point, batch_size=params.grid.batch_size, max_iter=params.grid.max_iter,
+        first_pass_max_iter=first_cap,
+    )  # fmt: skip
+    t0 = time.perf_counter()
+    n = n_conv = iters = 0
+    for blk in iter_stage_blocks(solver, axes.T_ice, axes.omega_ice, axes.lam, stages, dtype=np.dtype(dtype)):
+        n += blk.fields["converged"].size
+        n_conv += int(blk.fields["converged"].sum())
+        iters += int(blk.fields["iterations"].sum())
+    wall = time.perf_counter() - t0
+    st = solver.stats
+    return {
+        "points": n,
+        "wall_s": wall,
+        "compile_s": st.compile_s,
+        "points_per_s": n / max(wall - st.compile_s, 1e-9),
+        "points_per_s_incl_compile": n / wall,
+        "converged_share": n_conv / n,
+        "mean_iterations": iters / n,
+        "second_pass_share": st.n_second_pass / max(st.n_points, 1),
+        "device": f"{jax.devices()[0].device_kind} x{solver.n_dev}",
+    }
+
+
+def _reference(params: Any, axes: Any, n_per_stage: int, seed: int = 0) -> dict[str, Any]:
+    import jax.numpy as jnp
+
+    from jaxcvt.hydro.snn import load_nets
+    from jaxcvt.transmission.reference import numpy_nets, solve_point_reference
+
+    nets = numpy_nets(load_nets(dtype=jnp.float64))
+    rng = np.random.default_rng(seed)
+    n_stages = len(params.transmission.stages)
+    t0 = time.perf_counter()
+    n = 0
+    for stage in range(n_stages):
+        for _ in range(n_per_stage):
+            T = float(axes.T_ice[rng.integers(axes.T_ice.size)])
+            W = float(axes.omega_ice[rng.integers(axes.omega_ice.size)])
+            L = float(axes.lam[rng.integers(axes.lam.size)])
+            solve_point_reference(params, nets, T, W, L, stage)
+            n += 1
+    wall = time.perf_counter() - t0
+    return {"points": n, "wall_s": wall, "points_per_s": n / wall}
+
+
+def run(quick: bool) -> dict[str, Any]:
+    from jaxcvt.config import load_params
+    from jaxcvt.tables.grid import GridAxes, grid_axes
+
+    params = load_params()
+    full = grid_axes(params.grid)
+    if quick:
+        sub = np.unique(np.linspace(0, full.T_ice.size - 1, 41).round().astype(int))
+        subw = np.unique(np.linspace(0, full.omega_ice.size - 1, 41).round().astype(int))
+        axes = GridAxes(full.T_ice[sub], full.omega_ice[subw], full.lam)
+    else:
+        axes = full
+    stages = list(range(len(params.transmission.stages)))
+    ref = _reference(params, axes, 50 if quick else 250)
+    out: dict[str, Any] = {"grid": list(axes.shape), "stages": len(stages), "quick": quick}
+    for dtype in ("float32", "float64"):
+        r = _solve_grid(params, dtype, axes, stages, 12)
+        r["speedup"] = r["points_per_s"] / ref["points_per_s"]
+        if dtype == "float32":
+            out.update(
+                jax_points_per_s=r["points_per_s"],
+                jax_points_per_s_incl_compile=r["points_per_s_incl_compile"],
+                compile_s=r["compile_s"],
+                speedup=r["speedup"],
+                device=r["device"],
+                float32=r,
+            )
+        else:
+            out["float64"] = r
+    out["reference_points_per_s"] = ref["points_per_s"]
+    out["reference"] = ref
+    out["full_grid_points"] = full.n_points * len(stages)
+    out["full_grid_seconds_at_jax_rate"] = out["full_grid_points"] / out["jax_points_per_s"]
+    if not quick:
+        one = _solve_grid(params, "float32", full, [0], None)
+        two = _solve_grid(params, "float32", full, [0], 12)
+        out["single_pass_points_per_s"] = one["points_per_s"]
+        out["two_pass_gain"] = two["points_per_s"] / one["points_per_s"]
+        from jaxcvt.tables.build import build_tables
+
+        with tempfile.TemporaryDirectory() as d:
+            rep = build_tables(params, Path(d) / "default.h5", progress=False)
+        out["build_s"] = rep.build_s
+        out["build"] = rep.as_dict()
+    return out
