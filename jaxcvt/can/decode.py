@@ -200,8 +200,12 @@ def _physical(raw: UInt64[np.ndarray, " n"], sig: SignalPlan) -> Float64[np.ndar
         raw_f = signed.astype(np.float64)
     else:
         raw_f = raw.astype(np.float64)
-    # The same float operations as cantools' conversion (raw * scale + offset).
-    return raw_f * sig.scale + sig.offset
+    # The same float operations as cantools' conversion (raw * scale + offset), in place.
+    if sig.scale != 1.0:
+        raw_f *= sig.scale
+    if sig.offset != 0.0:
+        raw_f += sig.offset
+    return raw_f
 
 
 def _raw_limits(sig: SignalPlan) -> tuple[int, int]:
@@ -556,7 +560,10 @@ class Decoder:
             code[bad] = _CODE_NONE
         new: dict[tuple[int, int], tuple[list[np.ndarray], list[np.ndarray]]] | None = {} if return_new else None
 
-        sel = np.flatnonzero(code >= 0)
+        wanted = np.flatnonzero(code != _CODE_NONE)  # one pass over the batch; the rest on the few kept
+        wanted_code = code[wanted]
+        sel = wanted[wanted_code >= 0]
+        tp_rows = wanted[wanted_code == _CODE_TP]
         if sel.size:
             key = (code[sel].astype(self._key_dtype) << 8) | (ids[sel] & 0xFF).astype(self._key_dtype)
             order = np.argsort(key, kind="stable")  # a radix sort for uint16 keys; keeps time order
@@ -574,7 +581,6 @@ class Decoder:
                 data = words[r].view(np.uint8).reshape(-1, 8) if words is not None else frames.data[r]
                 self._decode_group(k >> 8, k & 0xFF, frames.timestamp[r], data, frames.length[r], new)
 
-        tp_rows = np.flatnonzero(code == _CODE_TP)
         st.frames_other += n - n_bad - int(sel.size) - int(tp_rows.size)
         if tp_rows.size:
             data = frames.data[tp_rows, :8]
