@@ -12,6 +12,10 @@ all, as on a real tractor bus). Then, on the same file, in one run:
   with ``decode_choices=False`` (its faster mode), one run;
 * ``speedup``: their ratio.
 
+``cpu_*`` figures divide by CPU time (``time.process_time``, all threads of the process) instead
+of wall time: on a shared, busy machine they show the cost without the waiting; the BLF reader
+inflates on two threads, so its CPU figure is the conservative one.
+
 ``decode_only_frames_per_s`` is the decoder alone on an in-memory frame table (no file reading);
 ``read_only_frames_per_s`` (per format) the reader alone, one run: the split shows which side limits.
 Sizes: 1,000,000 frames per format (``--quick``: 60,000).
@@ -138,6 +142,16 @@ def baseline(path: Path, dbc_path: Path) -> int:
     return n
 
 
+def _best_cpu(fn: Any, repeat: int) -> float:
+    """Best CPU time (all threads of this process) of ``repeat`` calls: robust to a shared, busy machine."""
+    best = float("inf")
+    for _ in range(repeat):
+        c0 = time.process_time()
+        fn()
+        best = min(best, time.process_time() - c0)
+    return best
+
+
 def run(quick: bool) -> dict:
     from jaxcvt.can.dbc import DEFAULT_DBC_PATH, load_plan
     from jaxcvt.can.decode import decode_frames, decode_log
@@ -150,6 +164,7 @@ def run(quick: bool) -> dict:
     out: dict[str, Any] = {"frames": len(frames), "formats": {}}
     t_dec = best_of(lambda: decode_frames(frames, dbc=plan), repeat=repeat)
     out["decode_only_frames_per_s"] = len(frames) / t_dec
+    out["decode_only_cpu_frames_per_s"] = len(frames) / _best_cpu(lambda: decode_frames(frames, dbc=plan), repeat)
     with tempfile.TemporaryDirectory(prefix="jaxcvt-bench-can-") as tmp:
         for fmt in FORMATS:
             path = Path(tmp) / f"bench{_SUFFIX[fmt]}"
@@ -172,15 +187,19 @@ def run(quick: bool) -> dict:
             n_read = sum(len(chunk) for chunk in iter_log(path))
             result["read_only_frames_per_s"] = n_read / (time.perf_counter() - t0)
             decoded = holder["decoded"]
-            t0 = time.perf_counter()
+            t_ours_cpu = _best_cpu(ours, repeat)
+            t0, c0 = time.perf_counter(), time.process_time()
             n_base = baseline(path, DEFAULT_DBC_PATH)
-            t_base = time.perf_counter() - t0
+            t_base, t_base_cpu = time.perf_counter() - t0, time.process_time() - c0
             ref = decoded.get(544)
             result.update(
                 frames=decoded.stats.frames,
                 frames_per_s=decoded.stats.frames / t_ours,
                 baseline_frames_per_s=n_base / t_base,
                 speedup=(decoded.stats.frames / t_ours) / (n_base / t_base),
+                cpu_frames_per_s=decoded.stats.frames / t_ours_cpu,
+                baseline_cpu_frames_per_s=n_base / t_base_cpu,
+                cpu_speedup=(decoded.stats.frames / t_ours_cpu) / (n_base / t_base_cpu),
                 tp_completed=decoded.stats.tp.completed,
                 ec1_reference_torque_Nm=float(ref.value[0]) if ref is not None and len(ref) else None,
                 same_frame_count=n_base == decoded.stats.frames,
