@@ -21,6 +21,7 @@ from jaxcvt.transmission.summary import lossless_pinion_speed
 __all__ = [
     "convergence_share",
     "dtype_disagreement",
+    "dtype_errors",
     "limit_exceedances",
     "monotonicity_violations",
     "power_balance_error",
@@ -89,16 +90,20 @@ def convergence_share(state: Any) -> float:
     return float(np.mean(np.asarray(state.converged)))
 
 
-#: Absolute floors for comparing two builds (same as the stopping rule's, model-notes section 9).
+#: Absolute floors for comparing a float32 with a float64 build. The stopping rule's floors (1e-2 rad/s,
+#: 1 N m) are below what float32 can resolve where the solver cancels large terms: near the pinion's
+#: standstill ``omega_c = (tau_I*omega_ice - omega_r)/(tau_I - 1)`` loses ~4e-6 rad/s (one float32 ulp of
+#: 37 rad/s), and at geared neutral ``T_ice_effective = den*T_u2`` with ``den`` ~ 1e-4 loses ~5e-4 N m.
+#: So speeds compare against 0.1 rad/s (0.02 km/h at the wheels) and torques against 10 N m.
 COMPARE_FLOORS = {
-    "omega_pin": 1e-2,
-    "T_pin": 1.0,
-    "omega_u1": 1e-2,
-    "omega_u2": 1e-2,
-    "T_u1": 1.0,
-    "T_u2": 1.0,
+    "omega_pin": 0.1,
+    "T_pin": 10.0,
+    "omega_u1": 0.1,
+    "omega_u2": 0.1,
+    "T_u1": 10.0,
+    "T_u2": 10.0,
     "p": 1e4,
-    "T_ice_effective": 1.0,
+    "T_ice_effective": 10.0,
     "eta_vol_u1": 1e-6,
     "eta_mec_u1": 1e-6,
     "eta_vol_u2": 1e-6,
@@ -106,13 +111,19 @@ COMPARE_FLOORS = {
 }
 
 
-def dtype_disagreement(a: Any, b: Any, fields: tuple[str, ...] = tuple(COMPARE_FLOORS)) -> dict[str, float]:
-    """Check 7: max relative difference per field (against max(|a|, floor)) where both converged."""
-    both = np.asarray(a.converged) & np.asarray(b.converged)
+def dtype_errors(a: Any, b: Any, fields: tuple[str, ...] = tuple(COMPARE_FLOORS)) -> dict[str, np.ndarray]:
+    """Check 7: relative difference per field (against max(|a|, floor)) at the points where both
+    converged and neither carries bit 256 (a state without a consistent power flow is not physical)."""
+    physical = ((np.asarray(a.limits) | np.asarray(b.limits)) & flags.MODE_MISMATCH) == 0
+    both = np.asarray(a.converged) & np.asarray(b.converged) & physical
     out = {}
     for name in fields:
         x = np.asarray(getattr(a, name), np.float64)
         y = np.asarray(getattr(b, name), np.float64)
-        err = np.abs(x - y) / np.maximum(np.abs(x), COMPARE_FLOORS[name])
-        out[name] = float(np.max(err[both])) if np.any(both) else 0.0
+        out[name] = (np.abs(x - y) / np.maximum(np.abs(x), COMPARE_FLOORS[name]))[both]
     return out
+
+
+def dtype_disagreement(a: Any, b: Any, fields: tuple[str, ...] = tuple(COMPARE_FLOORS)) -> dict[str, float]:
+    """Check 7: the largest of :func:`dtype_errors` per field (0 where nothing compares)."""
+    return {k: float(np.max(v)) if v.size else 0.0 for k, v in dtype_errors(a, b, fields).items()}

@@ -49,13 +49,14 @@ def stressed_params(params: Params) -> Params:
     """``params`` with limits low enough that every branch acts somewhere on the default grid.
 
     U1 at most 2200 rpm (acts above 2200 rpm engine speed in the default layout), U2 at most 1800 rpm
-    (acts at high engine speed and large |lam|), wheel torque at most 70 kN m (acts in stage 1 at high
-    torque, below the pressure limit's 6.2 kN m at the pinion); the pressure limit is the default's.
+    (acts at high engine speed and large |lam|), wheel torque at most 100 kN m (5.6 kN m at the pinion:
+    acts in stage 1 at high torque before the pressure limit's 6.2 kN m, so the wheel branch replaces the
+    pressure branch there); the pressure limit is the default's (exercise it alone with the default).
     """
     hy = dataclasses.replace(
         params.hydrostatic,
         omega_u1_max=units.rpm_to_rad_s(2200.0),
         omega_u2_max=units.rpm_to_rad_s(1800.0),
     )
-    lim = dataclasses.replace(params.limits, T_wheels_max=70_000.0)
+    lim = dataclasses.replace(params.limits, T_wheels_max=100_000.0)
     return dataclasses.replace(params, hydrostatic=hy, limits=lim, source=params.source + " (stressed limits)")
