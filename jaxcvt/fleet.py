@@ -396,7 +396,7 @@ def start_client(scheduler: str | None, workers: int | None, memory_limit: str |
     dask.config.set({"distributed.worker.multiprocessing-method": "spawn"})
     if scheduler:
         try:
-            return Client(scheduler, timeout="30s"), None
+            return Client(scheduler, timeout="15s"), None
         except OSError as exc:
             raise JaxcvtError(f"cannot reach the Dask scheduler at {scheduler} ({exc}); check the address") from None
     n = workers or os.cpu_count() or 1

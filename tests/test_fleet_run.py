@@ -19,6 +19,7 @@ import pytest
 from jaxcvt.analysis.maps import read_maps_h5
 from jaxcvt.analysis.modes import MODE_NAMES
 from jaxcvt.config import load_params, load_params_text
+from jaxcvt.errors import JaxcvtError
 from jaxcvt.fleet import MANIFEST_COLUMNS, discover_logs, run_fleet
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -256,7 +257,6 @@ def test_single_file_runs_without_a_cluster(fleet_dir: dict[str, Path]) -> None:
 
 def test_fatal_errors_are_clear(fleet_dir: dict[str, Path], tmp_path: Path) -> None:
     from jaxcvt.cli import main
-    from jaxcvt.errors import JaxcvtError
 
     with pytest.raises(JaxcvtError, match="no such file or directory"):
         run_fleet([str(tmp_path / "nothing-here")], tmp_path / "o", params=fleet_dir["params"], progress=False)
@@ -265,3 +265,25 @@ def test_fatal_errors_are_clear(fleet_dir: dict[str, Path], tmp_path: Path) -> N
     bad_csv.write_text("file,id\nx,y\n")
     with pytest.raises(JaxcvtError, match="line 1: the header must be"):
         discover_logs([], bad_csv)
+
+
+def test_scheduler_address_of_a_running_cluster(fleet_dir: dict[str, Path], first_run: tuple[Path, object]) -> None:
+    import dask
+    from dask.distributed import LocalCluster
+
+    ref, _ = first_run
+    dask.config.set({"distributed.worker.multiprocessing-method": "spawn"})
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        out = fleet_dir["base"] / "remote"
+        result = run_fleet([str(fleet_dir["logs"] / "tractor_b")], out, params=fleet_dir["params"],
+                           scheduler=cluster.scheduler_address, cache_dir=CACHE, progress=False, figures=False,
+                           echo=lambda s: None)
+    assert result.exit_code == 0 and result.timing["workers"] == 1
+    # the same file gives the same machine aggregate as in the fleet run
+    a = read_maps_h5(out / "maps.h5")["machine/tractor_b"]
+    b = read_maps_h5(ref / "maps.h5")["machine/tractor_b"]
+    for key in ("force_speed_counts", "sfc_sum", "sfc_count", "mode_counts", "mode_samples"):
+        np.testing.assert_array_equal(a[key], b[key])
+    with pytest.raises(JaxcvtError, match="cannot reach the Dask scheduler"):
+        run_fleet([str(fleet_dir["logs"] / "tractor_b")], fleet_dir["base"] / "nowhere", params=fleet_dir["params"],
+                  scheduler="tcp://127.0.0.1:9", cache_dir=CACHE, progress=False, echo=lambda s: None)
