@@ -24,12 +24,17 @@ def params():
 
 
 @pytest.fixture(scope="module")
-def runs(params):
+def nets():
+    return load_nets(dtype=jnp.float64)
+
+
+@pytest.fixture(scope="module")
+def runs(params, nets):
     """Short missions of each kind, solved once for the module (float64)."""
     out = {}
     for name, minutes in (("FT1", 2.0), ("RT2", 2.0), ("FD2", 1.2)):
         prof = make_mission(name, params, minutes=minutes, seed=7)
-        out[name] = (prof, forward(prof, params))
+        out[name] = (prof, forward(prof, params, nets=nets))
     return out
 
 
@@ -62,9 +67,9 @@ def test_power_chain_is_eq5_and_drawbar_below_engine_power(params, runs):
         assert np.all(c["T_pin"][traction] * c["omega_pin"][traction] <= P_eng[traction] * (1 + 1e-6) + 1.0)
 
 
-def test_truth_is_what_the_direct_solver_gives(params, runs):
+def test_truth_is_what_the_direct_solver_gives(params, runs, nets):
     """Re-solve a sample of truth points with solve_point: same pinion torque, same speed (efficiency chain)."""
-    model = make_model(params, load_nets(dtype=jnp.float64), dtype=jnp.float64)
+    model = make_model(params, nets, dtype=jnp.float64)
     f = jax.jit(jax.vmap(lambda T, w, lam, st: solve_point(model, T, w, lam, st)))
     rng = np.random.default_rng(0)
     for name, (_, res) in runs.items():
