@@ -287,3 +287,20 @@ def test_scheduler_address_of_a_running_cluster(fleet_dir: dict[str, Path], firs
     with pytest.raises(JaxcvtError, match="cannot reach the Dask scheduler"):
         run_fleet([str(fleet_dir["logs"] / "tractor_b")], fleet_dir["base"] / "nowhere", params=fleet_dir["params"],
                   scheduler="tcp://127.0.0.1:9", cache_dir=CACHE, progress=False, echo=lambda s: None)
+
+
+def test_machines_csv_gives_ids_and_parameter_files(tmp_path: Path, default_toml: Path) -> None:
+    (tmp_path / "a" / "x").mkdir(parents=True)
+    (tmp_path / "b").mkdir()
+    for p in ("a/x/1.blf", "a/x/2.asc.gz", "b/3.mf4", "b/notes.txt"):
+        (tmp_path / p).write_bytes(b"x")
+    (tmp_path / "other.toml").write_text(default_toml.read_text())
+    csv_path = tmp_path / "machines.csv"
+    csv_path.write_text("path,machine,params\na/**/*.blf,T7 #12,other.toml\nb,T7-13,\n")
+    logs = discover_logs([str(tmp_path / "a" / "x" / "2.asc.gz")], csv_path, default_toml)
+    got = {(p.name, m, Path(pp).name) for p, m, pp in logs}
+    assert got == {("1.blf", "T7_12", "other.toml"), ("3.mf4", "T7-13", "default.toml"),
+                   ("2.asc.gz", "x", "default.toml")}
+    (tmp_path / "bad.csv").write_text("path,machine\n,\n")
+    with pytest.raises(JaxcvtError, match="line 2"):
+        discover_logs([], tmp_path / "bad.csv")
