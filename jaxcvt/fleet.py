@@ -241,8 +241,9 @@ def process_file(task: FileTask) -> dict[str, Any]:
     if sidecar.is_file() and npz.is_file():
         try:
             done = json.loads(sidecar.read_text(encoding="utf-8"))
+            outputs_there = all((Path(task.out_dir) / p).is_file() for p in done.get("samples_files", []))
             if (done.get("sha256") == sha and done.get("params_sha256") == params.text_sha256
-                    and all((Path(task.out_dir) / p).is_file() for p in done.get("samples_files", []))):
+                    and done.get("skip_bad") == task.skip_bad and outputs_there):
                 row = {k: done["row"].get(k, "") for k in MANIFEST_COLUMNS}
                 row["file"], row["machine"] = task.path, task.machine
                 return {**row, "reused": True, "seconds": time.perf_counter() - t0}
@@ -259,8 +260,8 @@ def process_file(task: FileTask) -> dict[str, Any]:
     if row["status"] in ("ok", "truncated"):
         from jaxcvt.io import write_json_atomic
 
-        write_json_atomic(sidecar, {"sha256": sha, "params_sha256": params.text_sha256, "row": row,
-                                    "samples_files": files})
+        write_json_atomic(sidecar, {"sha256": sha, "params_sha256": params.text_sha256, "skip_bad": task.skip_bad,
+                                    "row": row, "samples_files": files})
     return {**row, "reused": False, "seconds": time.perf_counter() - t0, "peak_rss_mb": _peak_rss_mb()}
 
 
