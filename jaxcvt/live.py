@@ -475,6 +475,7 @@ class LiveEstimator:
         n = len(prep_df)
         if n == 0:
             return self._empty()
+        prep_df.attrs = {}  # pandas deep-copies attrs on every column access: a large share of a small batch
         parts = []
         for a in range(0, n, _MAX_BUCKET):
             chunk = prep_df.iloc[a : a + _MAX_BUCKET].reset_index(drop=True)
@@ -654,6 +655,7 @@ class LiveStats:
     frames_received: int = 0
     frames_processed: int = 0
     frames_dropped: int = 0
+    startup_frames: int = 0  # frames of the settling window (not in the latency figures)
     batches: int = 0
     bus_errors: int = 0
     error_frames: int = 0
@@ -780,7 +782,10 @@ def run_live(
                 warned_lag = start
                 say(f"estimation is behind the bus by {lag:.2f} s (batch of {len(batch.rows)} frames)")
         frames = frames_from_messages(batch.rows)
-        lat.add_frames(frames.timestamp, np.asarray(batch.arrival))
+        if estimator.settled:  # frames held back by the settling window would only measure the window
+            lat.add_frames(frames.timestamp, np.asarray(batch.arrival))
+        else:
+            stats.startup_frames += len(frames)
         try:
             rows = estimator.feed(frames)
         except (JaxcvtError, ValueError, IndexError, OverflowError) as exc:  # reported and skipped, never a crash
