@@ -10,9 +10,9 @@ fmt         suffixes                       how
 blf         .blf                           LOG_CONTAINER objects decompressed, CAN objects
                                            parsed with numpy views over the buffer
 asc         .asc                           numpy over byte blocks
-trc         .trc                           numpy over byte blocks
+trc         .trc                           numpy over byte blocks (2.x; 1.x via python-can's parser)
 candump     .log, .candump                 numpy over byte blocks (``-L`` and default text)
-csv         .csv                           python-can's CSV (header ``timestamp,arbitration_id``)
+csv         .csv                           python-can's CSV (header ``timestamp,arbitration_id``), numpy
 j1939csv    .csv (sniffed by its header)   J1939 logger CSV ``,time,pgn,priority,source,...``
 mf4         .mf4                           asammdf's record arrays of the bus-logging groups
 =========== ============================== ====================================================

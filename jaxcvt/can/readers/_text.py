@@ -178,9 +178,13 @@ def parse_hex(
     digits = HEX_LUT[gather(buf, end - w, w)]
     active = np.arange(w)[None, :] >= (w - width)[:, None]
     ok &= ~(active & (digits == 255)).any(axis=1)
-    d = np.where(active, digits, 0).astype(np.uint64)
-    shift = (np.uint64(4) * np.arange(w - 1, -1, -1, dtype=np.uint64))[None, :]
-    val = (d << shift).sum(axis=1, dtype=np.uint64)
+    d = np.where(active, digits, np.uint8(0))
+    if w <= 13:
+        # digit times 16**k summed in float64 (BLAS): exact, every value is below 2**52
+        val = (d.astype(np.float64) @ (16.0 ** np.arange(w - 1, -1, -1))).astype(np.uint64)
+    else:
+        shift = (np.uint64(4) * np.arange(w - 1, -1, -1, dtype=np.uint64))[None, :]
+        val = (d.astype(np.uint64) << shift).sum(axis=1, dtype=np.uint64)
     return val, ok
 
 
@@ -246,17 +250,23 @@ def _parse_fixed_decimal(
     dots = np.flatnonzero(ch[0] == 46)
     if dots.size > 1:
         return None
-    digit_cols = np.setdiff1d(np.arange(w), dots)
-    if digit_cols.size == 0 or digit_cols.size > 17:
+    ndig = w - dots.size
+    if ndig == 0 or ndig > 17:
         return None
-    if dots.size and not bool((ch[:, dots[0]] == 46).all()):
-        return None
-    d = ch[:, digit_cols] - np.uint8(48)  # wraps above 9 for anything that is not a digit
+    d = ch - np.uint8(48)  # wraps above 9 for anything that is not a digit
+    if dots.size:
+        if not bool((ch[:, dots[0]] == 46).all()):
+            return None
+        d[:, dots[0]] = 0
     if not bool((d <= 9).all()):
         return None
     frac = int(w - 1 - dots[0]) if dots.size else 0
-    weights = 10.0 ** np.arange(digit_cols.size - 1, -1, -1, dtype=np.float64)
-    mant = d @ weights  # exact while below 2**53 (integer terms and partial sums)
+    # a digit's power of ten: digits after it (the dot column has weight 0)
+    expo = np.arange(w - 1, -1, -1)
+    if dots.size:
+        expo = np.where(np.arange(w) < dots[0], expo - 1, expo)
+    weights = np.where(np.arange(w) == (dots[0] if dots.size else -1), 0.0, 10.0 ** np.maximum(expo, 0))
+    mant = d.astype(np.float64) @ weights  # exact while below 2**53 (integer terms and partial sums)
     if not bool((mant < 2.0**53).all()):
         return None
     return mant / _POW10[frac]

@@ -73,11 +73,21 @@ class ChannelMap:
         return num
 
     def map(self, names: np.ndarray) -> np.ndarray:
-        if names.size and bool((names == names[0]).all()):  # one interface: no sorting
-            return np.full(names.size, self.number(bytes(names[0]).rstrip(b"\0")), dtype=np.int16)
-        uniq, inverse = np.unique(names, return_inverse=True)
+        out = np.full(names.size, -1, dtype=np.int16)
+        todo = np.arange(names.size)
+        for _ in range(8):  # a log has a few interfaces: compare, no sorting
+            if not todo.size:
+                return out
+            name = names[todo[0]]
+            same = names[todo] == name
+            out[todo[same]] = self.number(bytes(name).rstrip(b"\0"))
+            todo = todo[~same]
+        if not todo.size:
+            return out
+        uniq, inverse = np.unique(names[todo], return_inverse=True)
         nums = np.array([self.number(bytes(u).rstrip(b"\0")) for u in uniq], dtype=np.int16)
-        return nums[inverse.reshape(-1)] if uniq.size else np.zeros(0, np.int16)
+        out[todo] = nums[inverse.reshape(-1)]
+        return out
 
 
 def _names(buf: np.ndarray, s: np.ndarray, e: np.ndarray) -> np.ndarray:
