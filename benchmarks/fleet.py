@@ -12,7 +12,10 @@ Figures: ``tractor_hours_per_s_per_core`` (1 worker = 1 core; the baseline),
 (peak resident memory of a worker process, table included, for files of the sample's length),
 and ``tractor_year_minutes_2_workers``: a 500 h tractor-year **extrapolated** from the sample
 (500 h / the 2-worker throughput); the goal is <= 30 min on 2 cores. The machine's load average
-is reported too: other jobs on the same cores slow every figure down.
+is reported too: other jobs on the same cores slow every wall-clock figure down, so the workers'
+CPU time per file is reported as well (``tractor_hours_per_cpu_s``, and the tractor-year on two
+free cores from it), with the share of each stage (read+decode, prep, estimate, modes+aggregate,
+write).
 """
 
 from __future__ import annotations
@@ -76,7 +79,8 @@ def _timed_run(logs: list[Path], workers: int, tables: Path, warm: Path) -> dict
         if res.exit_code != 0:
             raise RuntimeError(f"benchmark sample did not map cleanly: {[r['error'] for r in res.rows]}")
         return {"workers": len(addrs), "map_s": res.timing["map_s"], "wall_s": wall, "tractor_hours": hours,
-                "frames": frames, "peak_rss_mb": res.timing["peak_rss_mb"]}
+                "frames": frames, "peak_rss_mb": res.timing["peak_rss_mb"], "cpu_s": res.timing["cpu_s"],
+                "stage_cpu_s": res.timing["stage_cpu_s"]}
     finally:
         client.close()
         cluster.close()
@@ -96,6 +100,9 @@ def run(quick: bool = False) -> dict[str, Any]:
     thr1 = one["tractor_hours"] / one["map_s"]
     thr2 = two["tractor_hours"] / two["map_s"]
     year_min = TRACTOR_YEAR_H / thr2 / 60.0
+    thr_cpu = one["tractor_hours"] / one["cpu_s"]
+    year_cpu_min = TRACTOR_YEAR_H / (2.0 * thr_cpu) / 60.0
+    stage_total = sum(one["stage_cpu_s"].values()) or 1.0
     return {
         "sample": f"{n_files} simulated 'day' logs x {minutes:g} min, BLF, background traffic",
         "sample_tractor_hours": one["tractor_hours"],
@@ -112,6 +119,11 @@ def run(quick: bool = False) -> dict[str, Any]:
                              "sample (steady state, warm workers; start-up excluded)",
         "goal_minutes": GOAL_MIN,
         "goal_met": year_min <= GOAL_MIN,
+        "tractor_hours_per_cpu_s": thr_cpu,
+        "tractor_year_minutes_2_free_cores_from_cpu_time": year_cpu_min,
+        "cpu_time_note": "worker CPU seconds per file (process time, all threads): insensitive to other jobs on "
+                         "the cores; the tractor-year figure from it assumes 2 free cores and linear scaling",
+        "stage_cpu_share": {k: v / stage_total for k, v in one["stage_cpu_s"].items()},
         "map_s_1_worker": one["map_s"],
         "map_s_2_workers": two["map_s"],
         "load_average_before": load_before,

@@ -227,7 +227,7 @@ def process_file(task: FileTask) -> dict[str, Any]:
 
     Never raises for a bad log: the problem goes into the row (status ``failed``).
     """
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     path = Path(task.path)
     try:
         sha = _sha256(path)
@@ -249,8 +249,9 @@ def process_file(task: FileTask) -> dict[str, Any]:
                 return {**row, "reused": True, "seconds": time.perf_counter() - t0}
         except (OSError, ValueError, KeyError):
             pass  # unreadable sidecar: map the file again
+    stages: dict[str, float] = {}
     try:
-        row, files = _map_file(task, sha, params, table, consts, npz)
+        row, files = _map_file(task, sha, params, table, consts, npz, stages)
     except JaxcvtError as exc:
         row, files = _row(task, sha, "failed", str(exc)), []
     except MemoryError:
@@ -262,7 +263,8 @@ def process_file(task: FileTask) -> dict[str, Any]:
 
         write_json_atomic(sidecar, {"sha256": sha, "params_sha256": params.text_sha256, "skip_bad": task.skip_bad,
                                     "row": row, "samples_files": files})
-    return {**row, "reused": False, "seconds": time.perf_counter() - t0, "peak_rss_mb": _peak_rss_mb()}
+    return {**row, "reused": False, "seconds": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
+            "stage_cpu_s": stages, "peak_rss_mb": _peak_rss_mb()}
 
 
 def _peak_rss_mb() -> float:
@@ -272,8 +274,9 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def _map_file(task: FileTask, sha: str, params: Any, table: Any, consts: Any,
-              npz: Path) -> tuple[dict[str, Any], list[str]]:
+def _map_file(task: FileTask, sha: str, params: Any, table: Any, consts: Any, npz: Path,
+              stages: dict[str, float]) -> tuple[dict[str, Any], list[str]]:
+    """Map one log; ``stages`` gets the CPU seconds of read+decode, prep, estimate, modes+aggregate, write."""
     import pandas as pd
 
     from jaxcvt import estimate as est
@@ -286,6 +289,7 @@ def _map_file(task: FileTask, sha: str, params: Any, table: Any, consts: Any,
     from jaxcvt.prep import preprocess
 
     path = Path(task.path)
+    stages["_start"] = time.process_time()
     report = ReadReport()
     decoder = Decoder(None, params.can)
     # always read past damage, then decide: a damaged tail is 'truncated' (the rest is used);
@@ -307,7 +311,10 @@ def _map_file(task: FileTask, sha: str, params: Any, table: Any, consts: Any,
     if inner_damage:
         notes.append(f"{inner_damage} damaged records left out (--skip-bad)")
 
+    clock = time.process_time()
+    stages["read_decode"] = clock - stages.setdefault("_start", clock)
     prep_df, prep_rep = preprocess(decoded, params)
+    stages["prep"], clock = time.process_time() - clock, time.process_time()
     n = len(prep_df)
     if n == 0:
         raise LogFormatError(f"{path}: no samples after preprocessing (no engine speed in any segment)")
@@ -328,6 +335,7 @@ def _map_file(task: FileTask, sha: str, params: Any, table: Any, consts: Any,
     with np.errstate(invalid="ignore", divide="ignore"):
         sfc_engine = np.where(P_ice > 0, np.asarray(est.sfc_g_per_kWh(fuel * rho / P_ice)), np.nan)
 
+    stages["estimate"], clock = time.process_time() - clock, time.process_time()
     t = df["time"].to_numpy(np.float64)
     bearing = decoded.get(165)
     rate = None
@@ -345,6 +353,7 @@ def _map_file(task: FileTask, sha: str, params: Any, table: Any, consts: Any,
     agg = aggregate_samples(df["F_d"].to_numpy(np.float64), df["V_grd"].to_numpy(np.float64),
                             df["sfc"].to_numpy(np.float64), sfc_engine, valid, mode, edges, 1.0 / params.prep.fs)
 
+    stages["modes_aggregate"], clock = time.process_time() - clock, time.process_time()
     units = {**est.DRAWBAR_UNITS, "mode": "index into " + ",".join(MODE_NAMES), "sfc_engine": "g/kWh"}
     meta = {"log": str(path), "sha256": sha, "machine": task.machine, "params": params.source,
             "params_sha256": params.text_sha256, "status": status}
@@ -358,6 +367,8 @@ def _map_file(task: FileTask, sha: str, params: Any, table: Any, consts: Any,
                              units, meta=meta)
         files.append(str(rel))
     agg.to_npz(npz)
+    stages["write"] = time.process_time() - clock
+    stages.pop("_start", None)
     row = _row(task, sha, status, "", samples=n, valid_samples=int(agg.counters["valid_samples"]),
                frames=int(report.frames), duration_s=round(n / params.prep.fs, 3), notes="; ".join(notes))
     return row, files
@@ -538,6 +549,9 @@ def run_fleet(
         "map_s": t_mapped - t_map, "total_s": time.perf_counter() - t_start,
         "file_seconds": {r["file"]: r.get("seconds", 0.0) for r in rows.values()},
         "peak_rss_mb": max((float(r.get("peak_rss_mb") or 0.0) for r in rows.values()), default=0.0),
+        "cpu_s": sum(float(r.get("cpu_s") or 0.0) for r in rows.values() if not r.get("reused")),
+        "stage_cpu_s": {k: sum(float((r.get("stage_cpu_s") or {}).get(k, 0.0)) for r in rows.values())
+                        for k in ("read_decode", "prep", "estimate", "modes_aggregate", "write")},
     }
     write_json_atomic(out / "run.json", {"inputs": list(inputs), "exit_code": exit_code, "timing": timing,
                                          "tasks": [asdict(t) for t in tasks]})
