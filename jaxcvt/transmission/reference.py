@@ -28,24 +28,27 @@ __all__ = ["NumpyNet", "numpy_nets", "solve_point_reference"]
 
 @dataclass(frozen=True)
 class NumpyNet:
-    """One net as float64 NumPy arrays (see :mod:`jaxcvt.hydro.snn` for the formula)."""
+    """One net as float64 NumPy arrays (see :mod:`jaxcvt.hydro.snn` for the formula); the input domain
+    also as Python floats, because clamping two or three scalars is faster without NumPy."""
 
     W1: np.ndarray
     b1: np.ndarray
     W2: np.ndarray
     b2: float
-    x_min: np.ndarray
-    x_max: np.ndarray
+    x_min: tuple[float, ...]
+    x_max: tuple[float, ...]
     y_min: float
     y_max: float
 
     def __call__(self, x: list[float]) -> tuple[float, bool]:
         """Efficiency at ``x`` with the input clamped to the domain; returns (eta, clamped)."""
-        xs = np.asarray(x, dtype=np.float64)
-        xc = np.minimum(np.maximum(xs, self.x_min), self.x_max)
-        clamped = bool(np.any(xc != xs))
-        z = (xc - self.x_min) / (self.x_max - self.x_min)
-        eta = float(np.dot(self.W2, np.tanh(self.W1 @ z + self.b1))) + self.b2
+        clamped = False
+        z = []
+        for xi, lo, hi in zip(x, self.x_min, self.x_max, strict=True):
+            xc = min(max(xi, lo), hi)
+            clamped = clamped or xc != xi
+            z.append((xc - lo) / (hi - lo))
+        eta = float(self.W2 @ np.tanh(self.W1 @ np.asarray(z) + self.b1)) + self.b2
         return min(max(eta, self.y_min), self.y_max), clamped
 
 
@@ -54,7 +57,8 @@ def numpy_nets(nets: HydroNets) -> tuple[NumpyNet, NumpyNet, NumpyNet, NumpyNet]
     out = []
     for net in nets:
         arr = [np.asarray(a, dtype=np.float64) for a in net]
-        out.append(NumpyNet(arr[0], arr[1], arr[2], float(arr[3]), arr[4], arr[5], float(arr[6]), float(arr[7])))
+        lo, hi = tuple(float(v) for v in arr[4]), tuple(float(v) for v in arr[5])
+        out.append(NumpyNet(arr[0], arr[1], arr[2], float(arr[3]), lo, hi, float(arr[6]), float(arr[7])))
     return out[0], out[1], out[2], out[3]
 
 
@@ -224,6 +228,33 @@ def _consts(params: Params, st: ResolvedStage, lossless: bool, planetary_losses:
     )
 
 
+# Per-parameter-set constants, cached by identity (Params holds a dict, so it is not hashable); the
+# Params object is kept in the entry so that its id cannot be reused while cached.
+_CACHE: dict[tuple[Any, ...], tuple[Params, Any]] = {}
+
+
+def _stages_cached(params: Params) -> tuple[ResolvedStage, ...]:
+    key = ("stages", id(params))
+    hit = _CACHE.get(key)
+    if hit is None or hit[0] is not params:
+        hit = (params, resolve_stages(params))
+        if len(_CACHE) > 64:
+            _CACHE.clear()
+        _CACHE[key] = hit
+    return hit[1]
+
+
+def _consts_cached(params: Params, st: ResolvedStage, lossless: bool, mode: str) -> _Consts:
+    key = ("consts", id(params), st.index, lossless, mode)
+    hit = _CACHE.get(key)
+    if hit is None or hit[0] is not params:
+        hit = (params, _consts(params, st, lossless, mode))
+        if len(_CACHE) > 64:
+            _CACHE.clear()
+        _CACHE[key] = hit
+    return hit[1]
+
+
 def solve_point_reference(
     params: Params,
     nets: HydroNets | tuple[NumpyNet, NumpyNet, NumpyNet, NumpyNet] | None,
@@ -242,11 +273,11 @@ def solve_point_reference(
     mode = planetary_losses if planetary_losses is not None else params.transmission.planetary_losses
     if mode not in ("carrier-frame", "seed-literal"):
         raise SolverError(f"planetary_losses must be 'carrier-frame' or 'seed-literal', got {mode!r}")
-    stages = resolve_stages(params)
+    stages = _stages_cached(params)
     if not 0 <= stage < len(stages):
         raise SolverError(f"stage index {stage} outside 0..{len(stages) - 1}")
     st = stages[stage]
-    c = _consts(params, st, lossless, mode)
+    c = _consts_cached(params, st, lossless, mode)
     cap = params.grid.max_iter if max_iter is None else int(max_iter)
     toll = params.grid.toll
     T_ice, omega_ice, lam = float(T_ice), float(omega_ice), float(lam)
