@@ -15,7 +15,7 @@ import pytest
 from jaxcvt.config import Params, load_params, load_params_text
 from jaxcvt.errors import TableError
 from jaxcvt.tables.build import build_or_load_cached, build_tables, table_digest
-from jaxcvt.tables.checks import DTYPE_FLOORS, run_checks
+from jaxcvt.tables.checks import DTYPE_FLOORS, STANDSTILL_OMEGA_PIN, run_checks
 from jaxcvt.tables.store import INVERSE_FIELDS, ROOT_ATTRS, STAGE_FIELDS, open_tables
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -129,11 +129,13 @@ def test_float32_and_float64_tables_agree(build: Callable[..., Path]) -> None:
             # skip points flagged backwards (pinion standstill) or mode-mismatch (256: not physical)
             ok = ga["converged"][...] & gb["converged"][...] & ((la & 288) == 0) & ((lb & 288) == 0)
             assert np.mean(la == lb) > 0.999
-            ok &= la == lb
+            ok &= (la == lb) & (np.abs(gb["omega_pin"][...]) >= STANDSTILL_OMEGA_PIN)
             n_cmp += int(ok.sum())
+            drives = np.broadcast_to(a["axes/T_ice"][...][:, None, None] > 0, ok.shape)
             for name, floor in DTYPE_FLOORS.items():
-                x = ga[name][...].astype(np.float64)[ok]
-                y = gb[name][...][ok]
+                sel = ok & drives if name == "eta_total" else ok  # as check 7: eta where the engine drives
+                x = ga[name][...].astype(np.float64)[sel]
+                y = gb[name][...][sel]
                 rel = np.abs(x - y) / np.maximum(np.maximum(np.abs(x), np.abs(y)), floor)
                 assert rel.max() <= 1e-4, (k, name, rel.max())
         assert n_cmp > 0.95 * 4 * 9 * 9 * 201

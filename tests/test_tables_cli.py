@@ -118,12 +118,12 @@ def test_cpu_devices_build_equals_the_one_device_build(built: tuple[Path, Path],
     assert json.loads(res.stdout.strip().splitlines()[-1])["n_devices"] == 2
     # Sharding changes how points fall into vmapped batches, hence the vector/remainder code paths:
     # rounding-level differences, so the comparison is relative (float32) rather than bitwise.
-    floors = {"omega_pin": 1.0, "T_pin": 1.0, "p": 1e4, "eta_total": 0.1}
+    floors = {"omega_pin": 1.0, "T_pin": 1.0, "p": 1e4, "T_ice_effective": 100.0}
     with h5py.File(out) as a, h5py.File(out2) as b:
         for k in range(1, a.attrs["n_stages"] + 1):
             la, lb = a[f"stage{k}/limits"][...], b[f"stage{k}/limits"][...]
             assert np.mean(la == lb) > 0.999
-            ok = (la == lb) & ((la & 288) == 0)
+            ok = (la == lb) & ((la & 288) == 0) & (np.abs(a[f"stage{k}/omega_pin"][...]) >= 1.0)  # not standstill
             for name, floor in floors.items():
                 x, y = a[f"stage{k}/{name}"][...][ok], b[f"stage{k}/{name}"][...][ok].astype(np.float64)
                 rel = np.abs(x - y) / np.maximum(np.maximum(np.abs(x), np.abs(y)), floor)

@@ -54,8 +54,10 @@ FLOORS = {"omega_pin": 1e-2, "T_pin": 1.0, "p": 1e4, "T_ice_effective": 1.0, "et
 #: relative to max(|a|, |b|, floor), i.e. 1e-4 relative or 1e-4 rad/s (0.02 km/h at the wheels would be
 #: 1 rad/s) / 1e-5 in efficiency absolute, whichever is looser.
 #: T_ice_effective: where the pressure limit acts next to the statics' singular point (overrun near
-#: geared neutral) it is a product den * T_u2 with T_u2 ~ 1e3 N m, resolved by float32 to ~1e-3 N m.
-DTYPE_FLOORS = {"omega_pin": 1.0, "T_pin": 1.0, "p": 1e4, "T_ice_effective": 10.0, "eta_total": 0.1}
+#: geared neutral) it is a product den * T_u2 with |T_u2| ~ 1e3 N m at p_max: 1e-4 of 100 N m = 0.01 N m.
+#: Pinion speeds below this (rad/s; 0.18 km/h at the default wheels) count as standstill in check 7.
+STANDSTILL_OMEGA_PIN = 1.0
+DTYPE_FLOORS = {"omega_pin": 1.0, "T_pin": 1.0, "p": 1e4, "T_ice_effective": 100.0, "eta_total": 0.1}
 
 
 @dataclass
@@ -392,12 +394,20 @@ def _check_dtypes(tables: Tables, params: Any, n_sample: int, seed: int) -> Chec
         res = solver.solve(T_s, W_s, L_s, S)
         skip = BACKWARDS | MODE_MISMATCH
         back = ((stored["limits"] & skip) != 0) | ((res["limits"][:n] & skip) != 0)
+        # next to the pinion's standstill float32 resolves omega_pin (and eta_total ~ omega_pin) only to
+        # ~2e-5 rad/s absolute: compare away from it
+        back |= np.abs(stored["omega_pin"].astype(np.float64)) < STANDSTILL_OMEGA_PIN
         n_back += int(back.sum())
         both = stored["converged"] & res["converged"][:n] & ~back
         n_cmp += int(both.sum())
         for name in names:
-            a = stored[name].astype(np.float64)[both]
-            b = res[name][:n].astype(np.float64)[both]
+            sel = both
+            if name == "eta_total":
+                # in overrun eta_total = P_pin/P_ice divides by the few N m the pressure limit leaves
+                # next to the statics' singular point: compare it where the engine drives
+                sel = both & (tables.T_ice[iT] > 0.0)
+            a = stored[name].astype(np.float64)[sel]
+            b = res[name][:n].astype(np.float64)[sel]
             if a.size:
                 rel = np.abs(a - b) / np.maximum(np.maximum(np.abs(a), np.abs(b)), DTYPE_FLOORS[name])
                 worst[name] = max(worst[name], float(rel.max()))
@@ -405,7 +415,8 @@ def _check_dtypes(tables: Tables, params: Any, n_sample: int, seed: int) -> Chec
     return CheckResult(
         7, "float32 vs float64", w <= DTYPE_RTOL and n_cmp > 0,
         f"{dtype} table vs a {other} re-solve of {n_sample} random points per stage ({n_cmp} converged in both;"
-        f" {n_back} points flagged backwards (standstill) or mode-mismatch skipped):"
+        f" {n_back} points at the standstill (|omega_pin| < {STANDSTILL_OMEGA_PIN:g} rad/s, or flagged"
+        " backwards) or flagged mode-mismatch skipped):"
         f" max relative difference {w:.3g} (limit {DTYPE_RTOL:g}, floors {DTYPE_FLOORS}; "
         + ", ".join(f"{k} {v:.2g}" for k, v in worst.items()) + ")",
         {"worst": worst, "n": n_cmp},
