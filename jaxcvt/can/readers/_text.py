@@ -241,31 +241,34 @@ _FLOAT_CHARS[np.frombuffer(b"0123456789.+-eE_", np.uint8)] = True
 def _parse_fixed_decimal(
     buf: UInt8[np.ndarray, " nbytes"], start: Int64[np.ndarray, " n"], width: Int64[np.ndarray, " n"]
 ) -> Float64[np.ndarray, " n"] | None:
-    """The common case: every field has the same width and the dot in the same column (a logger
-    writing ``%.6f``). None when that is not so (the general path then decides)."""
-    w = int(width[0])
-    if w < 1 or w > 19 or not bool((width == w).all()):
+    """The common case: unsigned numbers with the same count of decimals (a logger writing ``%.6f``),
+    widths may differ. None when that is not so (the general path then decides)."""
+    w = int(width.max())
+    if w < 1 or w > 19 or int(width.min()) < 1:
         return None
-    ch = gather(buf, start, w)
-    dots = np.flatnonzero(ch[0] == 46)
-    if dots.size > 1:
-        return None
-    ndig = w - dots.size
-    if ndig == 0 or ndig > 17:
+    end = start + width
+    ch = gather(buf, end - w, w)  # right-aligned: the dot sits in one column for every field
+    col = np.arange(w)
+    row0 = np.flatnonzero((ch[0] == 46) & (col >= w - int(width[0])))
+    if row0.size > 1:
         return None
     d = ch - np.uint8(48)  # wraps above 9 for anything that is not a digit
-    if dots.size:
-        if not bool((ch[:, dots[0]] == 46).all()):
+    if row0.size:
+        dot = int(row0[0])
+        if not bool((ch[:, dot] == 46).all()) or not bool((width >= w - dot).all()):
             return None
-        d[:, dots[0]] = 0
+        d[:, dot] = 0
+    else:
+        dot = -1
+    d = np.where(col[None, :] >= (w - width)[:, None], d, np.uint8(0))
     if not bool((d <= 9).all()):
         return None
-    frac = int(w - 1 - dots[0]) if dots.size else 0
-    # a digit's power of ten: digits after it (the dot column has weight 0)
-    expo = np.arange(w - 1, -1, -1)
-    if dots.size:
-        expo = np.where(np.arange(w) < dots[0], expo - 1, expo)
-    weights = np.where(np.arange(w) == (dots[0] if dots.size else -1), 0.0, 10.0 ** np.maximum(expo, 0))
+    frac = w - 1 - dot if dot >= 0 else 0
+    if w - (1 if dot >= 0 else 0) > 17:
+        return None
+    # a digit's power of ten: the digits after it (the dot column has weight 0)
+    expo = np.where(col < dot, w - 2 - col, w - 1 - col) if dot >= 0 else w - 1 - col
+    weights = np.where(col == dot, 0.0, 10.0 ** np.maximum(expo, 0))
     mant = d.astype(np.float64) @ weights  # exact while below 2**53 (integer terms and partial sums)
     if not bool((mant < 2.0**53).all()):
         return None
