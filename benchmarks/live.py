@@ -105,7 +105,7 @@ def _estimator(params: Params, table: Any) -> Any:
     from jaxcvt.live import LiveEstimator
 
     est = LiveEstimator(params, table, constants_from_params(params))
-    est.warm_up(8192)
+    est.warm_up()
     return est
 
 

@@ -71,10 +71,11 @@ __all__ = [
 
 #: Output columns (those of ``jaxcvt drawbar``; units in :data:`jaxcvt.estimate.DRAWBAR_UNITS`).
 LIVE_COLUMNS = tuple(DRAWBAR_UNITS)
-#: Smallest padded batch handed to the jitted estimator: batch sizes are rounded up to a power of
-#: two (at least this), so a stream compiles a handful of shapes once instead of one per batch.
+#: Padded batch sizes handed to the jitted estimator: a pull's rows are cut into chunks of at most
+#: ``_MAX_BUCKET`` and each is padded to the next power of two from ``_MIN_BUCKET``, so a stream uses
+#: three shapes, compiled once by :meth:`LiveEstimator.warm_up`, instead of one per batch.
 _MIN_BUCKET = 256
-_MAX_BUCKET = 1 << 16
+_MAX_BUCKET = 1024
 
 
 class BusError(JaxcvtError):
@@ -303,6 +304,7 @@ class LiveEstimator:
         self._t_engine0 = math.nan
         self._t_settle = math.nan  # log time at which sources were chosen
         self._until = -math.inf
+        self._k_pulled = -(2**62)
         self.rows = 0
         self.valid_rows = 0
         self.notes: list[str] = []
@@ -320,7 +322,7 @@ class LiveEstimator:
         """Log time at which sources were chosen (NaN before)."""
         return self._t_settle
 
-    def warm_up(self, max_rows: int = 4096) -> None:
+    def warm_up(self, max_rows: int = _MAX_BUCKET) -> None:
         """Compile the estimator for the padded batch sizes up to ``max_rows`` (before the bus opens)."""
         from jaxcvt.prep import PREP_COLUMNS
 
@@ -471,6 +473,12 @@ class LiveEstimator:
     def _pull(self) -> pd.DataFrame:
         if not math.isfinite(self._until):
             return self._empty()
+        # A pull that cannot reach a new grid time would emit nothing; skip it (its cost is fixed).
+        # Pulling less often changes no row: each pull still sees every sample up to its time.
+        k_until = math.floor(self._until * self.fs)
+        if k_until <= self._k_pulled:
+            return self._empty()
+        self._k_pulled = k_until
         prep_df = self.cp.pull(self._until)
         n = len(prep_df)
         if n == 0:
@@ -617,8 +625,14 @@ class RowWriter:
             return 0
         rows = rows.loc[:, list(LIVE_COLUMNS)]
         if self.fmt == "csv":
-            rows.to_csv(self._f, header=not self._header, index=False, lineterminator="\n")
-            self._header = True
+            if not self._header:
+                self._f.write(",".join(LIVE_COLUMNS) + "\n")
+                self._header = True
+            # repr() of a float round-trips exactly; NaN is an empty field (as pandas writes and reads it)
+            cols = [rows[c].to_numpy().tolist() for c in LIVE_COLUMNS]
+            self._f.write(
+                "".join(",".join("" if v != v else repr(v) for v in row) + "\n" for row in zip(*cols, strict=True))
+            )
         else:
             recs = rows.to_dict(orient="records")
             lines = []
@@ -637,7 +651,7 @@ class RowWriter:
     def close(self) -> None:
         if self._partial is not None:
             if self.fmt == "csv" and not self._header:
-                pd.DataFrame(columns=list(LIVE_COLUMNS)).to_csv(self._f, index=False, lineterminator="\n")
+                self._f.write(",".join(LIVE_COLUMNS) + "\n")
             self._f.flush()
             os.fsync(self._f.fileno())
             self._f.close()
