@@ -63,3 +63,13 @@ def test_user_errors_are_one_line(can_data: Path, tmp_path: Path, capsys: pytest
     err = capsys.readouterr().err
     assert "bad.dbc" in err and "Traceback" not in err
     assert not (tmp_path / "y.parquet").exists()
+
+
+def test_causal_flag_reaches_prep(can_data: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    out = tmp_path / "causal.parquet"
+    log = str(can_data / "css-idle-engine-100hz.MF4")
+    assert main(["decode", log, "--causal", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "causal" in printed and "zero-phase" not in printed
+    meta = json.loads(pq.read_table(out).schema.metadata[b"jaxcvt"])
+    assert meta["prep"]["causal"] is True
