@@ -40,7 +40,7 @@ LAM_AXIS = (np.arange(201) - 100) / 100.0  # the issue's (i - 100)/100: hits 0 a
 class Grid:
     """A sample grid (T, omega, stage, lam) flattened, with the solution as NumPy arrays."""
 
-    def __init__(self, params: Params, state: Any, T: np.ndarray, W: np.ndarray, L: np.ndarray, S: np.ndarray):
+    def __init__(self, params: Params, state: Any, T: np.ndarray, W: np.ndarray, L: np.ndarray, S: np.ndarray) -> None:
         self.params, self.state, self.T, self.W, self.L, self.S = params, state, T, W, L, S
 
     def field(self, name: str) -> np.ndarray:

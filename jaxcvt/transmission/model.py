@@ -27,7 +27,7 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
-from jaxtyping import Array, Bool, Float, Int
+from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from jaxcvt.config import Params
 from jaxcvt.errors import SolverError
@@ -435,10 +435,10 @@ class _Carry(NamedTuple):
 
 def solve_point(
     model: Model,
-    T_ice: Any,
-    omega_ice: Any,
-    lam: Any,
-    stage: Any,
+    T_ice: Float[ArrayLike, ""],
+    omega_ice: Float[ArrayLike, ""],
+    lam: Float[ArrayLike, ""],
+    stage: Int[ArrayLike, ""],
     *,
     max_iter: int | None = None,
 ) -> PointState:
