@@ -93,7 +93,7 @@ def simulate(
     result = forward(profile, params, progress=progress)
     wft = wheel_forces(result.columns, params, seed=seed)
     frames = build_frames(result.columns, wft, params, seed=seed, background=background)
-    log = write_log(frames, out / f"{mission}{FORMATS[fmt]}", fmt)
+    log = write_log(frames, out / f"{mission}{FORMATS[fmt]}", fmt, progress=progress)
     meta = {"mission": mission, "seed": seed, "minutes": minutes, "format": fmt, "background": background,
             "params_source": params.source, "params_sha256": params.text_sha256, "notes": result.notes}
     truth = write_truth(result, out / f"{mission}.truth.parquet", meta=meta)

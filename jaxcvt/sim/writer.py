@@ -45,6 +45,7 @@ from pathlib import Path
 import cantools
 import numpy as np
 from jaxtyping import Float, UInt8
+from tqdm import tqdm
 
 from jaxcvt import units
 from jaxcvt.can.frames import FrameTable
@@ -386,7 +387,9 @@ def _fix_asc_date(path: Path, start: float) -> None:
     os.replace(fixed, path)
 
 
-def write_log(frames: FrameTable, path: str | Path, fmt: str, *, start: float | None = None) -> Path:
+def write_log(
+    frames: FrameTable, path: str | Path, fmt: str, *, start: float | None = None, progress: bool = False
+) -> Path:
     """Write ``frames`` to ``path`` in ``fmt`` (``FORMATS``), atomically.
 
     ``start`` is added to the timestamps; by default :data:`LOG_START` for relative frames (as
@@ -410,8 +413,13 @@ def write_log(frames: FrameTable, path: str | Path, fmt: str, *, start: float | 
     try:
         writer = writers[fmt](str(tmp))
         try:
-            for msg in _messages(frames, start):
-                writer.on_message_received(msg)
+            with tqdm(total=len(frames), desc=f"writing {path.name}", unit="frame", unit_scale=True,
+                      disable=not progress, leave=False) as bar:
+                for k, msg in enumerate(_messages(frames, start), 1):
+                    writer.on_message_received(msg)
+                    if k % 100_000 == 0:
+                        bar.update(100_000)
+                bar.update(len(frames) % 100_000)
         finally:
             writer.stop()
         if fmt == "asc":
