@@ -124,6 +124,11 @@ def run(quick: bool = False) -> dict[str, Any]:
         "cpu_time_note": "worker CPU seconds per file (process time, all threads): insensitive to other jobs on "
                          "the cores; the tractor-year figure from it assumes 2 free cores and linear scaling",
         "stage_cpu_share": {k: v / stage_total for k, v in one["stage_cpu_s"].items()},
+        "cpu_s_1_worker": one["cpu_s"],
+        "cpu_s_2_workers": two["cpu_s"],
+        "cpu_efficiency_2_workers": one["cpu_s"] / two["cpu_s"],
+        "cpu_efficiency_note": "worker CPU seconds of the sample on 1 worker over those on 2 (1.0: running two "
+                               "workers costs no extra CPU, so the speed-up is limited only by free cores)",
         "map_s_1_worker": one["map_s"],
         "map_s_2_workers": two["map_s"],
         "load_average_before": load_before,
