@@ -42,7 +42,7 @@ for _i, _c in enumerate(b"ABCDEF"):
 _IS_SPACE = np.zeros(256, dtype=bool)
 _IS_SPACE[[9, 10, 11, 12, 13, 32]] = True
 
-BLOCK_BYTES = 16 * 1024 * 1024
+BLOCK_BYTES = 4 * 1024 * 1024
 
 
 def iter_text_blocks(
@@ -115,13 +115,18 @@ def tokenize(
     first = np.searchsorted(tok_start, starts)
     line = np.repeat(np.arange(n, dtype=np.int64), np.diff(first, append=tok_start.size))
     rank = np.arange(tok_start.size) - first[line]
-    count = np.bincount(line, minlength=n).astype(np.int64)
+    count = np.diff(first, append=tok_start.size).astype(np.int64)
     max_tokens = max(1, min(max_tokens, int(count.max()) if n else 1))
-    keep = rank < max_tokens
-    ts = np.full((n, max_tokens), -1, dtype=np.int64)
-    te = np.full((n, max_tokens), -1, dtype=np.int64)
-    ts[line[keep], rank[keep]] = tok_start[keep]
-    te[line[keep], rank[keep]] = tok_end[keep]
+    # scatter through flat indices (much cheaper than 2-D fancy indexing)
+    flat = line * max_tokens + rank
+    if int(count.max(initial=0)) > max_tokens:
+        keep = rank < max_tokens
+        flat, tok_start, tok_end = flat[keep], tok_start[keep], tok_end[keep]
+    ts = np.full(n * max_tokens, -1, dtype=np.int64)
+    te = np.full(n * max_tokens, -1, dtype=np.int64)
+    ts[flat] = tok_start
+    te[flat] = tok_end
+    ts, te = ts.reshape(n, max_tokens), te.reshape(n, max_tokens)
     return ts, te, count
 
 
