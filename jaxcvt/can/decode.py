@@ -1,8 +1,9 @@
 """DBC-driven, vectorised J1939 decoding into SI signal series.
 
-Frames are grouped by (message, source address) with numpy: the PGN of every frame is
-computed at once (:mod:`jaxcvt.can.j1939`), looked up in a PGN table of the DBC's messages, and
-the matching frames are ordered by (message, source) with one stable radix sort. Each group's
+Frames are grouped by (message, source address) with numpy: one gather in a table indexed by
+identifier bits 8-25 (EDP, DP, PF, PS; PDU1 PGNs fill all 256 destination slots, see
+:mod:`jaxcvt.can.j1939`) classifies every frame as a DBC message, a TP frame or neither, and the
+matching frames are ordered by (message, source) with one stable radix sort. Each group's
 payloads become one ``uint64`` word per frame and every signal is a shift and a mask over the
 whole group; no Python object per frame. Multi-packet messages (EC1 and any payload longer than
 8 bytes) come from :class:`~jaxcvt.can.transport.TransportReassembler` and are decoded the same
