@@ -12,9 +12,11 @@ What "one epoch" is on each side:
 * MINPACK (``scipy.optimize.least_squares(method="lm")``): ``max_nfev=2`` with the analytic
   Jacobian (the same closed form, in NumPy) is the residual at the start, one Jacobian, one
   QR-based LM step and its trial residual: the same work as one trainlm epoch with one trial.
-  This is the comparable figure (``scipy_lm_epoch_s``). MINPACK's default finite-difference
-  Jacobian (lmdif, ``n_params + 2`` residual evaluations) is reported beside it
-  (``scipy_lm_fd_epoch_s``) for information.
+  This is the comparable figure (``scipy_lm_epoch_s``). MINPACK's own step bound may reject that
+  one trial (then ``mse_after_one_epoch_scipy`` equals ``mse_start``): the work done is still one
+  Jacobian, one factorisation and one trial, which is what is timed. MINPACK's default
+  finite-difference Jacobian (lmdif; scipy does not count its n_params difference evaluations in
+  ``max_nfev``) is reported beside it (``scipy_lm_fd_epoch_s``, one run) for information.
 
 JIT compilation is excluded (one warm-up call); times are the best of ``repeat`` runs.
 """
@@ -30,7 +32,7 @@ from scipy.optimize import least_squares
 
 from benchmarks._common import best_of
 from jaxcvt.config import load_params
-from jaxcvt.hydro.lm import LMConfig, init_nguyen_widrow, lm_epoch, unpack
+from jaxcvt.hydro.lm import LMConfig, init_nguyen_widrow, lm_epoch
 from jaxcvt.hydro.maps import build_maps
 
 __all__ = ["run"]
@@ -39,9 +41,11 @@ __all__ = ["run"]
 def _numpy_residual_and_jac(z: np.ndarray, t: np.ndarray, hidden: int) -> tuple[Any, Any]:
     n_in = z.shape[1]
 
+    k = hidden * n_in
+
     def parts(theta: np.ndarray) -> tuple[np.ndarray, ...]:
-        W1, b1, W2, b2 = (np.asarray(a) for a in unpack(jnp.asarray(theta), hidden, n_in))
-        return W1, b1, W2, b2
+        # the layout of jaxcvt.hydro.lm.pack, in NumPy so the baseline pays no JAX dispatch
+        return theta[:k].reshape(hidden, n_in), theta[k : k + hidden], theta[k + hidden : k + 2 * hidden], theta[-1]
 
     def resid(theta: np.ndarray) -> np.ndarray:
         W1, b1, W2, b2 = parts(theta)
@@ -79,7 +83,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     ref = least_squares(resid, theta0, jac=jac, method="lm", max_nfev=2)
     scipy_s = best_of(lambda: least_squares(resid, theta0, jac=jac, method="lm", max_nfev=2), repeat)
     n_par = theta0.size
-    scipy_fd_s = best_of(lambda: least_squares(resid, theta0, method="lm", max_nfev=n_par + 2), 1)
+    scipy_fd_s = best_of(lambda: least_squares(resid, theta0, method="lm", max_nfev=2), 1)
     mse0 = float(np.mean(resid(theta0) ** 2))
     return {
         "n_points": n_points,
