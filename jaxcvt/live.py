@@ -838,9 +838,11 @@ def run_live(
                 plotter.update()
             if status_every_s and now - last_status >= status_every_s:
                 last_status = now
+                waiting = "" if estimator.settled else ", waiting for engine speed (SPN 190) to choose sources"
                 say(
                     f"{reader.frames_received} frames, {estimator.rows} rows ({estimator.valid_rows} valid), "
                     f"{reader.frames_dropped} dropped, {reader.bus_errors} bus errors, lag {stats.max_lag_s:.3f} s max"
+                    f"{waiting}"
                 )
             if stop.is_set():
                 break
