@@ -261,3 +261,34 @@ def test_check7_float32_agrees_with_float64() -> None:
     assert worst.size > 0.99 * a.T.size
     assert np.mean(worst < 1e-4) >= 0.999, dtype_disagreement(a.state, b.state)
     assert np.max(worst) < 5e-4, dtype_disagreement(a.state, b.state)
+
+
+@pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
+@pytest.mark.parametrize("is_lossless", [True, False])
+def test_geared_neutral_and_zero_points_are_finite(dtype: Any, is_lossless: bool) -> None:
+    """lam = +1 in stage 1 (loss-free denominator exactly 0), lam = 0 and T_ice = 0: no inf, no NaN."""
+    params = default_params()
+    nets = None if is_lossless else load_nets(dtype=dtype)
+    model = make_model(params, nets, dtype=dtype, lossless=is_lossless)
+    T = np.array([-200.0, -40.0, 0.0, 400.0, 1400.0] * 2)
+    L = np.array([1.0] * 5 + [0.0] * 5)
+    n = T.size
+    W = np.full(n, units.rpm_to_rad_s(1600.0))
+    np_dt = np.float64 if dtype == jnp.float64 else np.float32
+    out = jax.tree.map(
+        np.asarray, _solver()(model, T.astype(np_dt), W.astype(np_dt), L.astype(np_dt), np.zeros(n, np.int32))
+    )
+    for name in out._fields:
+        assert np.all(np.isfinite(getattr(out, name).astype(np.float64))), name
+    gn = (L == 1.0) & (T != 0.0)
+    if not is_lossless:
+        gn &= T > 0.0  # with losses, overrun at geared neutral self-locks (bit 256) instead
+        assert np.all(out.limits[(L == 1.0) & (T < 0.0)] & flags.MODE_MISMATCH)
+    assert np.all(out.limits[gn] & flags.PRESSURE)
+    np.testing.assert_allclose(np.abs(out.p[gn]), params.hydrostatic.p_max, rtol=1e-6)
+    if is_lossless:
+        # the transmission holds p_max at standstill and accepts no engine torque there
+        np.testing.assert_array_equal(out.T_ice_effective[gn], 0.0)
+        np.testing.assert_array_equal(out.omega_pin[gn], 0.0)
+    zero = T == 0.0
+    assert np.all(out.T_pin[zero] == 0.0) and np.all(out.eta_total[zero] == 0.0)
