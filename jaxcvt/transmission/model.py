@@ -15,9 +15,12 @@ Per point (model-notes section 9):
    motor (sign of its power), the power direction through the OG, and which planetary members
    drive in the carrier frame;
 2. ``state_0`` is solved with unit hydrostatic efficiencies and those modes;
-3. ``lax.while_loop``: evaluate the four nets at the current state, solve kinematics and statics
-   with the limit branches (unit speeds, pressure, wheel torque, in Fig. A3 order) folded in with
-   ``jnp.where``; stop on the summed relative change, the 4-ulp rule, or ``max_iter``.
+3. ``lax.while_loop``: evaluate the four nets at the current state, relax the update (Aitken
+   dynamic relaxation after a plain first step; an addition to the seed, docs/model.md section 4),
+   solve kinematics and statics with the limit branches (unit speeds, pressure, wheel torque, in
+   Fig. A3 order) folded in with ``jnp.where``; stop on the summed relative change, the 4-ulp rule,
+   or ``max_iter``;
+4. flag a state whose power directions contradict the modes (bit 256, see ``flags``).
 """
 
 from __future__ import annotations
