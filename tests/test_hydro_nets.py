@@ -113,3 +113,29 @@ def test_write_figures_png_and_pdf(tmp_path: Path, maps: HydroMaps) -> None:
         head = f.read_bytes()[:8]
         assert head.startswith(b"\x89PNG") if f.suffix == ".png" else head.startswith(b"%PDF")
     assert not any(p.name.startswith(".") for p in (tmp_path / "figs").iterdir())  # no temporary files left
+
+
+def test_nets_train_and_report_cli_on_small_maps(
+    tmp_path: Path, params: Params, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from jaxcvt.hydro.maps import write_maps
+
+    small = build_maps(dataclasses.replace(params, hydrostatic=dataclasses.replace(params.hydrostatic, n_map=10)))
+    maps_path = write_maps(small, tmp_path / "small.h5")
+    out = tmp_path / "nets"
+    args = ["nets", "train", "--maps", str(maps_path), "--out", str(out), "--epochs", "3", "--max-train", "0"]
+    assert main(args) == 0
+    for name in NET_NAMES:
+        meta = json.loads((out / f"{name}.json").read_text())
+        assert meta["epochs"] == 3 and meta["maps_sha256"] and meta["lm"]["mu"] == 1e-3
+        assert load_snn(out / f"{name}.npz").hidden == SEED_SIZES[name]
+    capsys.readouterr()
+    assert main(["nets", "report", "--maps", str(maps_path), "--nets", str(out), "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [r["epochs"] for r in rows] == [3, 3, 3, 3]
+    # --select reads the sweep file; a missing one is a clear error, not a traceback
+    assert main([*args, "--select", "--sweep-file", str(tmp_path / "none.json")]) == 2
+    sweep_file = tmp_path / "sweep.json"
+    sweep_file.write_text(json.dumps({"eta_vol_u2": [{"hidden": 3, "rmse_val_pp": 0.1}]}))
+    assert main([*args, "--net", "eta_vol_u2", "--select", "--sweep-file", str(sweep_file)]) == 0
+    assert load_snn(out / "eta_vol_u2.npz").hidden == 3
