@@ -95,3 +95,10 @@ def test_reference_rejects_missing_nets_and_bad_stage(default_toml: Path) -> Non
         solve_point_reference(params, None, 100.0, units.rpm_to_rad_s(1600), 0.5, 7, lossless=True)
     with pytest.raises(SolverError, match="lossless"):
         make_model(params, None)
+
+
+def test_jax_equals_reference_dual_stage_layout() -> None:
+    """Another layout is a parameter change: the seed's dual-stage file, stressed limits, random nets."""
+    params = stressed_params(load_params(Path(__file__).resolve().parent.parent / "tables" / "dual-stage.toml"))
+    limits = _compare(params, random_nets(params, seed=8), "carrier-frame", False, seed=14, n_per_stage=500)
+    assert np.any(limits & flags.PRESSURE)
