@@ -147,3 +147,12 @@ def test_train_lm_fits_and_returns_best_validation_weights() -> None:
     eta, clamped = snn_eval(res.net.astype(jnp.float64), jnp.asarray(x[0]))
     assert not bool(clamped)
     assert float(eta) == pytest.approx(float(snn_eval_numpy(res.net, x[:1])[0]), abs=1e-12)
+
+
+def test_train_lm_runs_in_float32() -> None:
+    rng = np.random.default_rng(4)
+    x = np.stack([rng.uniform(2e6, 45e6, 2000), rng.uniform(30.0, 280.0, 2000)], axis=1)
+    y = 0.95 - 0.04 * (x[:, 0] / 45e6) + 0.02 * np.cos(x[:, 1] / 80.0)
+    res = train_lm(x, y, hidden=4, cfg=LMConfig(epochs=30), dtype=jnp.float32)
+    rmse = np.sqrt(np.mean((snn_eval_numpy(res.net, x) - y) ** 2))
+    assert res.epochs >= 1 and rmse < 0.1 * np.std(y)
