@@ -18,6 +18,10 @@ What "one epoch" is on each side:
   finite-difference Jacobian (lmdif; scipy does not count its n_params difference evaluations in
   ``max_nfev``) is reported beside it (``scipy_lm_fd_epoch_s``, one run) for information.
 
+``lm_epoch_s`` / ``speedup`` are the trainer's default (everything float64, as the committed nets
+were trained); ``lm_epoch_mixed_s`` / ``speedup_mixed`` use ``LMConfig(jacobian_dtype="float32")``
+(Jacobian and its ``J^T J`` product in float32, residuals and sums in float64).
+
 JIT compilation is excluded (one warm-up call); times are the best of ``repeat`` runs.
 """
 
@@ -79,6 +83,10 @@ def run(quick: bool = False) -> dict[str, Any]:
     _, _, mse1, _ = lm_epoch(theta0, cfg.mu, zj, tj, hidden, cfg)  # warm-up: compiles
     lm_s = best_of(lambda: lm_epoch(theta0, cfg.mu, zj, tj, hidden, cfg), repeat)
 
+    cfg_mixed = LMConfig(jacobian_dtype="float32")
+    _, _, mse1_mixed, _ = lm_epoch(theta0, cfg.mu, zj, tj, hidden, cfg_mixed)  # warm-up: compiles
+    lm_mixed_s = best_of(lambda: lm_epoch(theta0, cfg.mu, zj, tj, hidden, cfg_mixed), repeat)
+
     resid, jac = _numpy_residual_and_jac(z, t, hidden)
     ref = least_squares(resid, theta0, jac=jac, method="lm", max_nfev=2)
     scipy_s = best_of(lambda: least_squares(resid, theta0, jac=jac, method="lm", max_nfev=2), repeat)
@@ -94,6 +102,9 @@ def run(quick: bool = False) -> dict[str, Any]:
         "scipy_lm_epoch_s": scipy_s,
         "scipy_lm_fd_epoch_s": scipy_fd_s,
         "speedup": scipy_s / lm_s,
+        "lm_epoch_mixed_s": lm_mixed_s,
+        "speedup_mixed": scipy_s / lm_mixed_s,
+        "mse_after_one_epoch_jaxcvt_mixed": float(mse1_mixed),
         "speedup_vs_fd": scipy_fd_s / lm_s,
         "baseline": "scipy.optimize.least_squares(method='lm', analytic jac, max_nfev=2): MINPACK lmder, one step",
         "mse_start": mse0,

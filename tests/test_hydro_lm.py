@@ -156,3 +156,22 @@ def test_train_lm_runs_in_float32() -> None:
     res = train_lm(x, y, hidden=4, cfg=LMConfig(epochs=30), dtype=jnp.float32)
     rmse = np.sqrt(np.mean((snn_eval_numpy(res.net, x) - y) ** 2))
     assert res.epochs >= 1 and rmse < 0.1 * np.std(y)
+
+
+def test_mixed_precision_normal_equations_and_training() -> None:
+    rng = np.random.default_rng(5)
+    hidden, n_in, n = 6, 3, 3000
+    theta = jnp.asarray(rng.normal(size=n_params(hidden, n_in)))
+    z = jnp.asarray(rng.uniform(size=(n, n_in)))
+    y = jnp.asarray(rng.uniform(size=n))
+    full = normal_equations(theta, z, y, hidden, chunk=1024)
+    mixed = normal_equations(theta, z, y, hidden, chunk=1024, jacobian_dtype="float32")
+    assert mixed[0].dtype == jnp.float64
+    np.testing.assert_allclose(np.asarray(mixed[0]), np.asarray(full[0]), rtol=1e-5, atol=1e-5 * float(full[0].max()))
+    assert float(mixed[2]) == pytest.approx(float(full[2]), rel=1e-13)  # residuals stay in float64
+    x = np.stack([rng.uniform(2e6, 45e6, 3000), rng.uniform(30.0, 280.0, 3000)], axis=1)
+    target = 0.9 - 0.05 * (x[:, 0] / 45e6) ** 2 + 0.03 * np.sin(x[:, 1] / 60.0)
+    res64 = train_lm(x, target, hidden=6, cfg=LMConfig(epochs=60))
+    res_mixed = train_lm(x, target, hidden=6, cfg=LMConfig(epochs=60, jacobian_dtype="float32"))
+    rmse = [np.sqrt(np.mean((snn_eval_numpy(r.net, x) - target) ** 2)) for r in (res64, res_mixed)]
+    assert rmse[1] < 2.0 * rmse[0] + 1e-5  # mixed precision converges about as well in the same epochs
