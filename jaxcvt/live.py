@@ -336,8 +336,12 @@ class LiveEstimator:
             estimate_samples(_pad_prep(empty, size), self.table, self.consts, dtype=self.dtype)
             size *= 2
 
-    def feed(self, frames: FrameTable) -> pd.DataFrame:
-        """Decode one batch (time order), preprocess and estimate; the rows it completed."""
+    def feed(self, frames: FrameTable, *, pull: bool = True) -> pd.DataFrame:
+        """Decode one batch (time order), preprocess and estimate; the rows it completed.
+
+        ``pull=False`` only decodes and pushes (the rows come with a later :meth:`pull`): the
+        fixed cost of a pull is then shared by the batches in between; the rows are the same.
+        """
         if len(frames) == 0:
             return self._empty()
         new = self.decoder.feed(frames)
@@ -351,7 +355,11 @@ class LiveEstimator:
             for (spn, sa), (t, v) in new.items():
                 self.cp.push(spn, sa, t, v)
             self._advance(new)
-        return self._pull()
+        return self._pull() if pull else self._empty()
+
+    def pull(self) -> pd.DataFrame:
+        """The rows completed by what has been fed so far (none before the settling window ends)."""
+        return self._pull() if self.cp is not None else self._empty()
 
     def finish(self) -> pd.DataFrame:
         """End of the stream: choose sources now if not yet done, emit the last rows, close the decoder."""
@@ -762,6 +770,7 @@ def run_live(
     lag_warn_s: float = 0.5,
     reader_opts: dict[str, Any] | None = None,
     merge_frames: int = 1 << 16,
+    pull_every_s: float = 0.0,
 ) -> LiveStats:
     """Read ``bus`` and estimate until ``stop`` is set, ``duration_s`` passes, or ``until_done(reader)`` is
     true with nothing left to process (the replay's end). ``on_start`` runs once the reader listens.
@@ -769,7 +778,9 @@ def run_live(
 
     Whatever has queued up while a batch was processed is merged into the next one (up to
     ``merge_frames`` frames): the fixed cost of a pull is paid once per merged batch, so a busy
-    bus makes the batches larger instead of the queue longer.
+    bus makes the batches larger instead of the queue longer. ``pull_every_s`` > 0 pulls rows at
+    most that often (wall clock; batches in between are decoded and pushed only): less CPU on a
+    slow computer, at most that much more latency. The rows are the same either way.
     """
     stop = stop or threading.Event()
     reader = BusReader(bus, **(reader_opts or {}))
@@ -800,19 +811,44 @@ def run_live(
             lat.add_frames(frames.timestamp, np.asarray(batch.arrival))
         else:
             stats.startup_frames += len(frames)
+        due = start - last_pull[0] >= pull_every_s
         try:
-            rows = estimator.feed(frames)
+            rows = estimator.feed(frames, pull=due)
         except (JaxcvtError, ValueError, IndexError, OverflowError) as exc:  # reported and skipped, never a crash
             stats.estimator_errors += 1
             say(f"batch of {len(frames)} frames skipped: {type(exc).__name__}: {exc}")
             return
         stats.frames_processed += len(frames)
         stats.batches += 1
+        if due:
+            last_pull[0] = start
+            emit(rows)
+        else:
+            pending[0] = True
+
+    def emit(rows: pd.DataFrame) -> None:
+        pending[0] = False
         if len(rows):
             lat.rows_done(rows["time"].to_numpy(), time.perf_counter())
             writer.write(rows)
             if plotter is not None:
                 plotter.add(rows)
+
+    def pull_if_due() -> None:
+        now = time.perf_counter()
+        if pending[0] and now - last_pull[0] >= pull_every_s:
+            last_pull[0] = now
+            try:
+                rows = estimator.pull()
+            except (JaxcvtError, ValueError, IndexError, OverflowError) as exc:
+                stats.estimator_errors += 1
+                say(f"pull skipped: {type(exc).__name__}: {exc}")
+                pending[0] = False
+                return
+            emit(rows)
+
+    last_pull = [-math.inf]
+    pending = [False]
 
     reader.start()
     if on_start is not None:
@@ -820,12 +856,14 @@ def run_live(
     prev_notes = 0
     try:
         while True:
+            wait = 0.05 if not pending[0] else max(0.0, min(0.05, last_pull[0] + pull_every_s - time.perf_counter()))
             try:
-                batch = reader.queue.get(timeout=0.05)
+                batch = reader.queue.get(timeout=wait)
             except queue.Empty:
                 batch = None
             if batch is not None:
                 process(_merge_queued(batch, reader.queue, merge_frames))
+            pull_if_due()
             now = time.perf_counter()
             if reader.frames_dropped > last_drop_note:
                 say(f"estimation fell behind: {reader.frames_dropped} frames dropped so far (reader queue full)")
@@ -854,6 +892,7 @@ def run_live(
         say("interrupted: finishing")
     finally:
         reader.stop()
+        pull_every_s = 0.0  # from here on every batch is pulled at once
         while True:  # drain until the reader has handed over its last batch and ended
             try:
                 process(_merge_queued(reader.queue.get(timeout=0.05), reader.queue, merge_frames))
@@ -1016,6 +1055,7 @@ def run_live_replay(
     plot: Path | bool | None = None,
     status: IO[str] | None = sys.stderr,
     reader_opts: dict[str, Any] | None = None,
+    pull_every_s: float = 0.0,
 ) -> LiveStats:
     """Player and live estimator on python-can's in-process virtual bus (a private channel), one process.
 
@@ -1038,7 +1078,7 @@ def run_live_replay(
 
     try:
         stats = run_live(rx, estimator, writer, until_done=done, on_start=player.start, plot=plot, status=status,
-                         reader_opts=reader_opts)
+                         reader_opts=reader_opts, pull_every_s=pull_every_s)
     finally:
         player.stop()
         if player.is_alive():

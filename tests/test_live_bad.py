@@ -258,10 +258,12 @@ def test_interface_errors_counted_run_continues(clean: FrameTable, params: Param
     est = LiveEstimator(params, table, constants_from_params(params), settle_s=0.5)
     stop = threading.Event()
     stats = run_live(bus, est, RowWriter(tmp_path / "o.csv", fs=100.0), stop=stop, status=None,
-                     until_done=lambda r: r.frames_received >= 3000)
+                     until_done=lambda r: r.frames_received >= 3000, pull_every_s=0.05)
     assert stats.frames_received == stats.frames_processed == 3000
     assert stats.bus_errors >= 3000 // 7
     assert stats.rows > 0 and len(pd.read_csv(tmp_path / "o.csv")) == stats.rows
+    # pulled every 50 ms, fed in whatever batches the reader made: the same rows as the offline run
+    _assert_same(pd.read_csv(tmp_path / "o.csv"), _offline(part, params, table))
 
 
 def test_frames_from_messages_round_trip(clean: FrameTable) -> None:

@@ -100,8 +100,8 @@ def test_cli_live_replay_matches_cli_drawbar_causal(live_setup: tuple[Params, Pa
 def test_cli_live_jsonl_at_10_hz(live_setup: tuple[Params, Path, Path, Path], tmp_path: Path) -> None:
     params, toml, table_path, log = live_setup
     out = tmp_path / "live.jsonl"
-    assert main(["live", "--replay", str(log), "--speed", "0", "--rate", "10", "--out", str(out), "--quiet",
-                 "--params", str(toml), "--tables", str(table_path)]) == 0
+    assert main(["live", "--replay", str(log), "--speed", "0", "--rate", "10", "--pull-every", "0.03",
+                 "--out", str(out), "--quiet", "--params", str(toml), "--tables", str(table_path)]) == 0
     rows = [json.loads(line) for line in out.read_text().splitlines()]
     t = np.array([r["time"] for r in rows])
     assert np.allclose(np.diff(t)[np.diff(t) < 1.0], 0.1, atol=1e-6)  # one row per 0.1 s inside segments

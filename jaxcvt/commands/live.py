@@ -48,6 +48,8 @@ def register(subparsers: Any) -> None:
                    help="rows per second of log time; must divide prep.fs (default: prep.fs, every 100 Hz row)")
     p.add_argument("--settle", type=float, default=2.0,
                    help="seconds after the first engine-speed frame over which sources are chosen (default 2)")
+    p.add_argument("--pull-every", type=float, default=0.0, metavar="S",
+                   help="pull rows at most every S seconds (less CPU on a slow computer, up to S more latency)")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (live bus)")
     p.add_argument("--plot", nargs="?", const=True, default=None, type=Path, metavar="PNG",
                    help="live plot of force and slip (a window, or without a display a PNG rewritten every 2 s: "
@@ -73,6 +75,8 @@ def handler(args: argparse.Namespace) -> int:
             f"--replay runs on python-can's in-process virtual bus, not on {args.interface!r}; to play a log onto "
             "a real bus use 'jaxcvt replay LOG --interface IFACE --channel CH' and run 'jaxcvt live' beside it"
         )
+    if not (args.pull_every >= 0 and math.isfinite(args.pull_every)):
+        raise ConfigError(f"--pull-every {args.pull_every}: must be a number of seconds >= 0")
     if args.duration is not None and not (args.duration > 0 and math.isfinite(args.duration)):
         raise ConfigError(f"--duration {args.duration}: must be a positive number of seconds")
     status = None if args.quiet else sys.stderr
@@ -88,7 +92,7 @@ def handler(args: argparse.Namespace) -> int:
     try:
         if args.replay is not None:
             stats = run_live_replay(args.replay, estimator, writer, speed=args.speed, skip_bad=args.skip_bad,
-                                    plot=args.plot, status=status)
+                                    plot=args.plot, status=status, pull_every_s=args.pull_every)
         else:
             bus = open_bus(args.interface, args.channel, args.bitrate)
             stop = threading.Event()
@@ -98,7 +102,7 @@ def handler(args: argparse.Namespace) -> int:
                     print(f"live: listening on {args.interface} {args.channel} (Ctrl-C to stop)", file=status,
                           flush=True)
                 stats = run_live(bus, estimator, writer, stop=stop, duration_s=args.duration, plot=args.plot,
-                                 status=status)
+                                 status=status, pull_every_s=args.pull_every)
             finally:
                 signal.signal(signal.SIGTERM, previous)
                 bus.shutdown()
