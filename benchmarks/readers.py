@@ -3,7 +3,9 @@
 Random frames (classic CAN, 11/29-bit ids, 0-8 bytes) are written with python-can's own writers;
 each file is read by ``jaxcvt.can.readers.read_log`` (best of two) and by python-can's
 ``LogReader`` (on the first ``baseline_frames`` frames, to bound the time). Reading only: the
-``can`` suite measures reading plus decoding.
+``can`` suite measures reading plus decoding. Both wall time and this process's CPU time are
+taken: on a shared machine the CPU-time ratio (``speedup_cpu``) is the steadier one; CPU time
+counts both of the BLF reader's inflating threads.
 
 Run: ``python -m benchmarks.readers [--quick]`` (one JSON object).
 """
@@ -18,7 +20,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from benchmarks._common import best_of, machine
+from benchmarks._common import machine
 
 FORMATS = {"blf": "BLFWriter", "asc": "ASCWriter", "log": "CanutilsLogWriter", "trc": "TRCWriter", "csv": "CSVWriter"}
 
@@ -32,15 +34,28 @@ def _write(path: Path, writer_name: str, msgs: list[Any]) -> None:
             w.on_message_received(m)
 
 
-def _python_can_rate(path: Path, limit: int) -> float:
+def _python_can_rates(path: Path, limit: int) -> tuple[float, float]:
+    """python-can's frames per wall second and per CPU second."""
     import can
 
     reader = can.LogReader(str(path))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     n = sum(1 for _ in itertools.islice(reader, limit))
-    dt = time.perf_counter() - t0
+    dt, dc = time.perf_counter() - t0, time.process_time() - c0
     reader.stop()
-    return n / dt
+    return n / dt, n / dc
+
+
+def _ours(path: Path) -> tuple[int, float, float]:
+    """Frames, best wall seconds and best CPU seconds of two reads."""
+    from jaxcvt.can.readers import read_log
+
+    frames, wall, cpu = 0, float("inf"), float("inf")
+    for _ in range(2):
+        t0, c0 = time.perf_counter(), time.process_time()
+        frames = len(read_log(path))
+        wall, cpu = min(wall, time.perf_counter() - t0), min(cpu, time.process_time() - c0)
+    return frames, wall, cpu
 
 
 def run(quick: bool = False) -> dict[str, Any]:
@@ -60,17 +75,19 @@ def run(quick: bool = False) -> dict[str, Any]:
         files["mf4"] = Path(d) / "bench.mf4"
         _write(files["mf4"], "MF4Writer", msgs[:n_mf4])
         for suffix, path in files.items():
-            frames = len(read_log(path))
-            ours = best_of(lambda p=path: read_log(p), repeat=2)
-            base = _python_can_rate(path, baseline_frames)
-            rate = frames / ours
+            read_log(path)  # warm: imports, page cache
+            frames, wall, cpu = _ours(path)
+            base_wall, base_cpu = _python_can_rates(path, baseline_frames)
             out["formats"][suffix] = {
                 "frames": frames,
                 "file_mb": round(path.stat().st_size / 1e6, 1),
-                "seconds": round(ours, 3),
-                "frames_per_s": round(rate),
-                "baseline_frames_per_s": round(base),
-                "speedup": round(rate / base, 2),
+                "seconds": round(wall, 3),
+                "frames_per_s": round(frames / wall),
+                "baseline_frames_per_s": round(base_wall),
+                "speedup": round(frames / wall / base_wall, 2),
+                "frames_per_cpu_s": round(frames / cpu),
+                "baseline_frames_per_cpu_s": round(base_cpu),
+                "speedup_cpu": round(frames / cpu / base_cpu, 2),
             }
     out["baseline"] = "python-can LogReader, one Message per frame"
     out["ratio"] = {k: v["speedup"] for k, v in out["formats"].items()}
