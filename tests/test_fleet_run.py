@@ -304,3 +304,23 @@ def test_machines_csv_gives_ids_and_parameter_files(tmp_path: Path, default_toml
     (tmp_path / "bad.csv").write_text("path,machine\n,\n")
     with pytest.raises(JaxcvtError, match="line 2"):
         discover_logs([], tmp_path / "bad.csv")
+
+
+def test_damage_inside_a_file_fails_it_unless_skip_bad(fleet_dir: dict[str, Path]) -> None:
+    data = bytearray((fleet_dir["logs"] / "tractor_a" / "day.blf").read_bytes())
+    data[len(data) // 2: len(data) // 2 + 300] = bytes(300)  # one compressed container destroyed
+    folder = fleet_dir["base"] / "damaged" / "tractor_c"
+    folder.mkdir(parents=True)
+    (folder / "mid.blf").write_bytes(bytes(data))
+    statuses = {}
+    for skip_bad in (False, True):
+        out = fleet_dir["base"] / f"damaged_out_{skip_bad}"
+        res = run_fleet([str(folder)], out, params=fleet_dir["params"], cache_dir=CACHE, skip_bad=skip_bad,
+                        progress=False, figures=False, echo=lambda s: None)
+        assert res.exit_code == 3
+        (row,) = _manifest(out)
+        statuses[skip_bad] = row
+    assert statuses[False]["status"] == "failed" and "--skip-bad" in statuses[False]["error"]
+    assert "byte offset" in statuses[False]["error"]
+    assert statuses[True]["status"] == "truncated" and "left out" in statuses[True]["notes"]
+    assert 0 < int(statuses[True]["valid_samples"]) < int(statuses[True]["samples"])
