@@ -280,6 +280,25 @@ def _parse_fixed_decimal(
     return mant / _POW10[frac]
 
 
+def _cast_decimal(
+    buf: UInt8[np.ndarray, " nbytes"], start: Int64[np.ndarray, " n"], width: Int64[np.ndarray, " n"]
+) -> Float64[np.ndarray, " n"] | None:
+    """Every field through numpy's string-to-float cast (correctly rounded, as ``float()``), when all
+    of them are numbers; None otherwise (the general path then finds the bad ones)."""
+    w = int(width.max())
+    if int(width.min()) < 1 or w > 64:
+        return None
+    raw = gather(buf, start, w, pad=0)
+    inside = np.arange(w)[None, :] < width[:, None]
+    if not bool((_FLOAT_CHARS[raw] | ~inside).all()):
+        return None
+    raw = np.where(inside, raw, np.uint8(0))
+    try:
+        return np.ascontiguousarray(raw).view(f"S{w}").reshape(-1).astype(np.float64)
+    except ValueError:
+        return None
+
+
 def parse_decimal(
     buf: UInt8[np.ndarray, " nbytes"],
     start: Int64[np.ndarray, " n"],
@@ -304,6 +323,9 @@ def parse_decimal(
     fixed = _parse_fixed_decimal(buf, start, width)
     if fixed is not None:
         return fixed, np.ones(n, dtype=bool)
+    cast = _cast_decimal(buf, start, width)
+    if cast is not None:
+        return cast, np.isfinite(cast)
     w = int(min(max(int(width.max()), 1), 24))
     # right-aligned: the field's last character in the last column
     ch = gather(buf, end - w, w)
