@@ -7,7 +7,9 @@ Figures (float32 at the top level, float64 under ``float64``):
   ``jax_points_per_s_incl_compile`` includes it;
 * ``reference_points_per_s``: :func:`jaxcvt.transmission.reference.solve_point_reference` on a
   random subsample of the same grid (the per-point Python algorithm), extrapolated;
-* ``speedup`` = jax / reference, measured in the same run;
+* ``speedup`` = jax / reference, measured in the same run; ``speedup_per_cpu_s`` compares points
+  per CPU-second of the process instead (robust when other jobs share the machine; the JAX solve
+  uses every core, the reference one);
 * ``single_pass_points_per_s`` (non-quick): one pass with the full cap, on stage 1 only, to show
   what the two-pass scheme gains (``two_pass_gain``, the same stage two-pass);
 * ``build_s`` (non-quick): ``build_tables`` of the default table, HDF5 writing and the inverse
@@ -40,15 +42,21 @@ def _solve_grid(params: Any, dtype: str, axes: Any, stages: list[int], first_cap
         first_pass_max_iter=first_cap,
     )  # fmt: skip
     t0 = time.perf_counter()
+    c0 = time.process_time()
     n = n_conv = iters = 0
     for blk in iter_stage_blocks(solver, axes.T_ice, axes.omega_ice, axes.lam, stages, dtype=np.dtype(dtype)):
         n += blk.fields["converged"].size
         n_conv += int(blk.fields["converged"].sum())
         iters += int(blk.fields["iterations"].sum())
     wall = time.perf_counter() - t0
+    cpu = time.process_time() - c0
     st = solver.stats
     return {
         "points": n,
+        "cpu_s": cpu,
+        # CPU seconds of this process (all threads), compile included: on a machine shared with other
+        # jobs, points per CPU-second times the core count is what the run would reach alone
+        "points_per_cpu_s": n / cpu,
         "wall_s": wall,
         "compile_s": st.compile_s,
         "points_per_s": n / max(wall - st.compile_s, 1e-9),
@@ -70,6 +78,7 @@ def _reference(params: Any, axes: Any, n_per_stage: int, seed: int = 0) -> dict[
     rng = np.random.default_rng(seed)
     n_stages = len(params.transmission.stages)
     t0 = time.perf_counter()
+    c0 = time.process_time()
     n = 0
     for stage in range(n_stages):
         for _ in range(n_per_stage):
@@ -79,7 +88,8 @@ def _reference(params: Any, axes: Any, n_per_stage: int, seed: int = 0) -> dict[
             solve_point_reference(params, nets, T, W, L, stage)
             n += 1
     wall = time.perf_counter() - t0
-    return {"points": n, "wall_s": wall, "points_per_s": n / wall}
+    cpu = time.process_time() - c0
+    return {"points": n, "wall_s": wall, "points_per_s": n / wall, "cpu_s": cpu, "points_per_cpu_s": n / cpu}
 
 
 def run(quick: bool) -> dict[str, Any]:
@@ -106,6 +116,7 @@ def run(quick: bool) -> dict[str, Any]:
                 jax_points_per_s_incl_compile=r["points_per_s_incl_compile"],
                 compile_s=r["compile_s"],
                 speedup=r["speedup"],
+                speedup_per_cpu_s=r["points_per_cpu_s"] / ref["points_per_cpu_s"],
                 device=r["device"],
                 float32=r,
             )

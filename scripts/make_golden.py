@@ -49,7 +49,6 @@ def sample_points(path: Path, n_total: int, seed: int) -> list[dict[str, object]
             sa = t.stage_attrs(k)
             ends = {int(np.argmin(np.abs(t.lam - sa["lam_start"]))), int(np.argmin(np.abs(t.lam - sa["lam_end"])))}
             pools = [
-                (ok, per - 3 * (per // 5)),
                 (ok & ((f["limits"] & 4) != 0), per // 5),
                 (ok & np.isin(lam_idx, list(ends)), per // 5),
                 (ok & (T < 0), per // 5),
@@ -61,6 +60,11 @@ def sample_points(path: Path, n_total: int, seed: int) -> list[dict[str, object]
                     continue
                 for c in cells[rng.choice(len(cells), min(n, len(cells)), replace=False)]:
                     chosen.add((int(c[0]), int(c[1]), int(c[2])))
+            # the rest spread over the whole grid, until the stage has its share
+            cells = np.argwhere(ok)
+            while len(chosen) < per and len(chosen) < len(cells):
+                c = cells[rng.integers(len(cells))]
+                chosen.add((int(c[0]), int(c[1]), int(c[2])))
             for iT, iW, iL in sorted(chosen):
                 row: dict[str, object] = {
                     "stage": k, "i_T": iT, "i_omega": iW, "i_lam": iL,

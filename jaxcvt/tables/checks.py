@@ -225,6 +225,7 @@ def run_checks(
 
         # ---- 3-6 on the stored table
         mono_viol = mono_n = 0
+        mono_where: list[str] = []
         eta_viol = eta_n = 0
         eta_min, eta_max = math.inf, -math.inf
         n_backwards = n_mismatch = 0
@@ -254,8 +255,17 @@ def run_checks(
             fr = _sweep(free, descending[k - 1])
             d = np.diff(w, axis=-1)
             pair = fr[..., 1:] & fr[..., :-1]
-            mono_viol += int(np.count_nonzero(pair & (d <= 0.0)))
+            bad = pair & (d <= 0.0)
+            nb = int(np.count_nonzero(bad))
+            mono_viol += nb
             mono_n += int(np.count_nonzero(pair))
+            if nb:
+                iT_b, _, iL_b = np.nonzero(bad)
+                lam_s = _sweep(tables.lam, descending[k - 1])
+                mono_where.append(
+                    f"stage {k}: {nb} at T_ice {T[iT_b].min():g}..{T[iT_b].max():g} N m,"
+                    f" lam {lam_s[iL_b].min():g}..{lam_s[iL_b + 1].max():g}"
+                )
             # 4 efficiency bounds
             fwd = (lim & BACKWARDS) == 0
             n_backwards += int(np.count_nonzero(~fwd))
@@ -295,8 +305,9 @@ def run_checks(
         results.append(
             CheckResult(
                 3, "w_pin strictly monotone along each sweep", mono_viol == 0 and mono_n > 0,
-                f"{mono_viol} of {mono_n} neighbouring unlimited pairs not increasing",
-                {"violations": mono_viol, "pairs": mono_n},
+                f"{mono_viol} of {mono_n} neighbouring unlimited pairs not increasing"
+                + (f" ({'; '.join(mono_where)})" if mono_where else ""),
+                {"violations": mono_viol, "pairs": mono_n, "where": mono_where},
             )
         )
         valley_detail, valley_ok = _valley(curves)
