@@ -154,6 +154,10 @@ class _Walker:
     @staticmethod
     def _follow(table: Int64[np.ndarray, " m2"], root: int, m: int) -> Int64[np.ndarray, " k"]:
         """Nodes visited from ``root`` until a sentinel (>= m), by pointer doubling."""
+        # the usual case: every candidate's successor is the next candidate (no LOBJ in any payload)
+        rest = table[root : m - 1]
+        if rest.size and bool((rest == np.arange(root + 1, m)).all()) and table[m - 1] >= m:
+            return np.arange(root, m, dtype=np.int64)
         visited = np.array([root], dtype=np.int64)
         jump = table
         while True:
@@ -260,7 +264,10 @@ def _parse_objects(
     base = _records(buf, starts, _HDR_V1[:5])
     obj_type = base["type"].astype(np.int64)
     version = base["hver"].astype(np.int64)
-    is_can = np.isin(obj_type, _CAN_TYPES) & ((version == 1) | (version == 2))
+    is_type = np.zeros(obj_type.size, bool)
+    for t in _CAN_TYPES:
+        is_type |= obj_type == t
+    is_can = is_type & ((version == 1) | (version == 2))
     ctx.report.skipped += int((~is_can).sum())
     s = starts[is_can]
     obj_type, version = obj_type[is_can], version[is_can]
@@ -284,7 +291,7 @@ def _parse_objects(
             a[fits] for a in (s, d, obj_type, version, header_size, obj_size, container_loc)
         )
     k = s.size
-    width = 64 if bool(np.isin(obj_type, (CAN_FD_MESSAGE, CAN_FD_MESSAGE_64)).any()) else 8
+    width = 64 if bool(((obj_type == CAN_FD_MESSAGE) | (obj_type == CAN_FD_MESSAGE_64)).any()) else 8
     ticks = np.zeros(k, np.uint64)
     ten_us = np.zeros(k, bool)
     arb = np.zeros(k, np.int64)
