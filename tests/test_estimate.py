@@ -24,7 +24,7 @@ def _table(dtype=jnp.float64):
 
 
 def test_lookup_matches_scipy_regular_grid_interpolator():
-    (T, W, P, T_pin, limits), table = _table()
+    (T, W, P, T_pin, _limits), table = _table()
     rng = np.random.default_rng(0)
     n = 5000
     q = np.stack([rng.uniform(-150, 1300, n), rng.uniform(75, 235, n), rng.uniform(1, 260, n)], axis=1)
