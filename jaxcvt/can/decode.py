@@ -325,12 +325,22 @@ class _Accumulator:
     nan: NanCounts = field(default_factory=NanCounts)
     n_samples: int = 0
 
-    def series(self) -> SignalSeries:
-        t = self.times[0] if len(self.times) == 1 else np.concatenate(self.times) if self.times else np.zeros(0)
+    def series(self, time_cache: dict[int, tuple[np.ndarray, np.ndarray | None]]) -> SignalSeries:
+        """Assemble the series; the signals of one (message, source) share one time array (``time_cache``)."""
+        key = id(self.times[0]) if self.times else 0
+        if key in time_cache:
+            t, order = time_cache[key]
+        else:
+            t = self.times[0] if len(self.times) == 1 else np.concatenate(self.times) if self.times else np.zeros(0)
+            order = None
+            if t.size > 1 and np.any(np.diff(t) < 0):  # TP messages merged with single frames
+                order = np.argsort(t, kind="stable")
+                t = t[order]
+            t.flags.writeable = False  # shared by the signals of one message and source
+            time_cache[key] = (t, order)
         v = self.values[0] if len(self.values) == 1 else np.concatenate(self.values) if self.values else np.zeros(0)
-        if t.size > 1 and np.any(np.diff(t) < 0):  # TP messages merged with single frames
-            order = np.argsort(t, kind="stable")
-            t, v = t[order], v[order]
+        if order is not None:
+            v = v[order]
         return SignalSeries(
             spn=self.sig.spn if self.sig.spn is not None else -1,
             pgn=self.msg.pgn,
@@ -662,8 +672,9 @@ class Decoder:
         self.tp.finish()
         series: dict[tuple[int, int], SignalSeries] = {}
         unnamed: dict[tuple[str, int], SignalSeries] = {}
+        time_cache: dict[int, tuple[np.ndarray, np.ndarray | None]] = {}
         for acc in self._acc.values():
-            s = acc.series()
+            s = acc.series(time_cache)
             if acc.sig.spn is not None:
                 series[(acc.sig.spn, acc.source_address)] = s
                 self.stats.samples[(acc.sig.spn, acc.source_address)] = acc.n_samples
