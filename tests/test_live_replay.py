@@ -120,3 +120,31 @@ def test_cli_live_plot_headless_writes_png(live_setup: tuple[Params, Path, Path,
     assert main(["live", "--replay", str(log), "--speed", "0", "--plot", str(png), "--out", str(tmp_path / "l.csv"),
                  "--quiet", "--params", str(toml), "--tables", str(table_path)]) == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_cli_replay_keeps_timestamps_on_the_virtual_bus(live_setup: tuple[Params, Path, Path, Path]) -> None:
+    from jaxcvt.can.readers import read_log
+    from jaxcvt.live import open_bus
+
+    _, _, _, log = live_setup
+    frames = read_log(log)
+    channel = f"test-replay-{os.getpid()}"
+    rx = open_bus("virtual", channel, receive_own_messages=False)
+    try:
+        assert main(["replay", str(log), "--interface", "virtual", "--channel", channel, "--speed", "0"]) == 0
+        got = []
+        while (m := rx.recv(timeout=0.0)) is not None:
+            got.append((m.timestamp, m.arbitration_id, bytes(m.data)))
+    finally:
+        rx.shutdown()
+    assert len(got) == len(frames)
+    np.testing.assert_array_equal([g[0] for g in got], frames.timestamp)  # absolute BLF times, 2023-01-01
+    np.testing.assert_array_equal([g[1] for g in got], frames.arbitration_id)
+    assert got[100][2] == frames.data[100, : frames.length[100]].tobytes()
+
+
+def test_cli_live_needs_a_bus_or_a_replay(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["live"]) == 2
+    assert "--interface IFACE --channel CH" in capsys.readouterr().err
+    assert main(["live", "--replay", "x.blf", "--interface", "socketcan"]) == 2
+    assert "in-process virtual bus" in capsys.readouterr().err
