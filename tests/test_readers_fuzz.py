@@ -17,6 +17,10 @@ from jaxcvt.can.readers import ReadReport, read_log
 from jaxcvt.can.readers.reference import random_messages
 from jaxcvt.errors import LogFormatError
 
+# asammdf's MDF4.__del__ fails on an object whose constructor failed (a garbage MF4): its own
+# unraisable AttributeError, not ours; the reader turns the constructor's error into LogFormatError.
+pytestmark = pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+
 WRITERS = {
     "blf": (can.BLFWriter, {}),
     "asc": (can.ASCWriter, {}),
