@@ -78,6 +78,11 @@ def _cantools_reference(msgs: list[tuple[float, int, bytes]], spn: int) -> dict[
         phys = msg.decode(data, decode_choices=False, scaling=True)[sig_name]
         top = raw >> (sig.length - 8)  # 8- and 16-bit fields: the top byte decides (J1939-71)
         value = float("nan") if top >= 0xFB else float(phys)
+        if spn == 513 and value == value:
+            # SPN 4154 is SPN 513's fractional part (0.125 % steps; raw 8-15 not available)
+            frac_raw = msg.decode(data, decode_choices=False, scaling=False)["ActlEngPrcntTorqueHighResolution"]
+            if frac_raw <= 7:
+                value += 0.125 * frac_raw
         key = _SI_KEY[unit]
         if key is not None:
             value = units.from_unit(value, key)
@@ -194,7 +199,17 @@ def _reference_all_signals(msgs: list[tuple[float, int, bytes]]) -> dict[tuple[i
             if sig.unit in si and v == v:
                 v = units.from_unit(v, si[sig.unit])
             out.setdefault((sig.spn, can_id & 0xFF), []).append(v)
+        # SPN 4154 is the fractional part of SPN 513 (J1939-71): the decoder reports their sum as SPN 513
+        frac_key, coarse_key = (4154, can_id & 0xFF), (513, can_id & 0xFF)
+        if sig_in(msg, 4154) and sig_in(msg, 513):
+            frac, coarse = out[frac_key][-1], out[coarse_key][-1]
+            if frac == frac and coarse == coarse:
+                out[coarse_key][-1] = coarse + frac
     return out
+
+
+def sig_in(msg: cantools.database.Message, spn: int) -> bool:
+    return any(sig.spn == spn for sig in msg.signals)
 
 
 @pytest.mark.parametrize("log", LOGS)

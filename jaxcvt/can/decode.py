@@ -308,6 +308,26 @@ def _decode_signal(
     return value, counts
 
 
+#: SPNs whose value is refined by a fractional SPN of the same message (J1939-71): SPN 513, actual
+#: engine percent torque in 1 % steps, plus SPN 4154, its fractional part in 0.125 % steps.
+HIGH_RESOLUTION_PARTS: dict[int, int] = {513: 4154}
+
+
+def _merge_high_resolution(signals: Any, decoded: list[tuple[np.ndarray, NanCounts]]) -> None:
+    """Add each fractional part onto its coarse SPN where both are valid (in place).
+
+    Where the fraction is not available the coarse value stands alone (1 % resolution), as a
+    logger without SPN 4154 sends it.
+    """
+    by_spn = {sig.spn: j for j, sig in enumerate(signals) if sig.spn is not None}
+    for coarse, fine in HIGH_RESOLUTION_PARTS.items():
+        if coarse in by_spn and fine in by_spn:
+            v = decoded[by_spn[coarse]][0]
+            frac = decoded[by_spn[fine]][0]
+            ok = np.isfinite(frac) & np.isfinite(v)
+            v[ok] += frac[ok]
+
+
 def _words(data: UInt8[np.ndarray, "n width"]) -> UInt64[np.ndarray, " n"] | None:
     """Each row's 8 bytes as one little-endian uint64 (None unless the payload is exactly 8 wide)."""
     if data.shape[1] != 8:
@@ -629,11 +649,15 @@ class Decoder:
             word = np.ascontiguousarray(data[:, :8]).view("<u8").reshape(-1)
         min_length = int(length.min())
         short_by_need: dict[int, np.ndarray | None] = {}
-        for j, sig in enumerate(msg.signals):
+        decoded = []
+        for sig in msg.signals:
             k = sig.bytes_needed
             if k not in short_by_need:
                 short_by_need[k] = (length < k) if min_length < k else None
-            value, counts = _decode_signal(data, length, sig, word, short_by_need[k])
+            decoded.append(_decode_signal(data, length, sig, word, short_by_need[k]))
+        _merge_high_resolution(msg.signals, decoded)
+        for j, sig in enumerate(msg.signals):
+            value, counts = decoded[j]
             acc = self._acc.get((m, j, sa))
             if acc is None:
                 acc = self._acc[(m, j, sa)] = _Accumulator(msg, sig, sa)
