@@ -264,7 +264,8 @@ def run_checks(
                 lam_s = _sweep(tables.lam, descending[k - 1])
                 mono_where.append(
                     f"stage {k}: {nb} at T_ice {T[iT_b].min():g}..{T[iT_b].max():g} N m,"
-                    f" lam {lam_s[iL_b].min():g}..{lam_s[iL_b + 1].max():g}"
+                    f" lam {min(lam_s[iL_b].min(), lam_s[iL_b + 1].min()):g}"
+                    f"..{max(lam_s[iL_b].max(), lam_s[iL_b + 1].max()):g}"
                 )
             # 4 efficiency bounds
             fwd = (lim & BACKWARDS) == 0
