@@ -11,7 +11,8 @@ Figures:
   onto the virtual bus by a player thread in the same process; from a frame's arrival at the
   reader to the computation of the first 100 Hz row at or after its timestamp (before the
   decimation to ``--rate``, so the output tick's wait is not in it; frames of the 2 s settling
-  window are left out and counted in ``startup_frames``).
+  window are left out and counted in ``startup_frames``). The objects built before the run are
+  frozen out of the garbage collector (``gc.freeze()``), as ``jaxcvt live`` does after its warm-up.
 * ``max_frames_per_s``: the bus's receive queue is filled with ``n`` frames first, then the live
   loop (reader thread + estimator, as ``jaxcvt live`` runs it) drains it; ``n / wall time`` with no
   frame dropped is the highest rate it sustains. The in-process player is not in this figure (its
@@ -26,6 +27,7 @@ Figures:
 
 from __future__ import annotations
 
+import gc
 import threading
 import time
 import uuid
@@ -125,6 +127,8 @@ def latency_run(params: Params, table: Any, frames: FrameTable) -> dict[str, Any
     channel = f"bench-live-{uuid.uuid4().hex[:8]}"
     rx, tx = open_bus("virtual", channel), open_bus("virtual", channel)
     est = _estimator(params, table)
+    gc.collect()
+    gc.freeze()  # as jaxcvt live does after its warm-up (and the pre-built messages are not the tool's)
     done = threading.Event()
     late = [0.0]
 

@@ -50,7 +50,7 @@ from jaxcvt.can.decode import Decoder
 from jaxcvt.can.frames import FrameTable
 from jaxcvt.config import Params
 from jaxcvt.errors import CanDecodeError, ConfigError, JaxcvtError
-from jaxcvt.estimate import DRAWBAR_UNITS, INVALID_FLAGS, DrawbarConstants, InverseTable, estimate_samples
+from jaxcvt.estimate import DRAWBAR_UNITS, DrawbarConstants, InverseTable, estimate_samples
 
 if TYPE_CHECKING:
     import can
@@ -67,6 +67,7 @@ __all__ = [
     "open_bus",
     "run_live",
     "run_live_replay",
+    "stats_dict",
 ]
 
 #: Output columns (those of ``jaxcvt drawbar``; units in :data:`jaxcvt.estimate.DRAWBAR_UNITS`).
@@ -184,14 +185,18 @@ class BusReader(threading.Thread):
         rows: list[_MsgRow] = []
         arrival: list[float] = []
         t_first = 0.0
-        poll = self.batch_age_s
+        age = self.batch_age_s
+        now = clock()
         while not self._stop_evt.is_set():
+            # wait no longer than the open batch may still age: it is handed over on time on a quiet bus
+            poll = age if not rows else max(1e-4, t_first + age - now)
             try:
                 msg = recv(timeout=poll)
             except can.CanError as exc:
                 self.bus_errors += 1
                 self.last_error = str(exc)
                 time.sleep(0.05)
+                now = clock()
                 continue
             now = clock()
             if msg is not None:
@@ -1094,9 +1099,5 @@ def run_live_replay(
 
 
 def stats_dict(stats: LiveStats) -> dict[str, Any]:
+    """A run's counts as a JSON-ready dictionary (``FILE.report.json``)."""
     return asdict(stats)
-
-
-def valid_mask(df: pd.DataFrame) -> np.ndarray:
-    """Rows whose estimate is valid (no invalidating flag)."""
-    return (df["flags"].to_numpy().astype(np.int64) & INVALID_FLAGS) == 0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import math
 import signal
 import sys
@@ -89,6 +90,10 @@ def handler(args: argparse.Namespace) -> int:
     if status is not None:
         print("live: compiling the estimator ...", file=status, flush=True)
     estimator.warm_up()
+    # Everything loaded so far (JAX, the table, the DBC) lives for the whole run: keep it out of the
+    # cyclic garbage collector, whose full passes over it would otherwise stall the stream.
+    gc.collect()
+    gc.freeze()
     try:
         if args.replay is not None:
             stats = run_live_replay(args.replay, estimator, writer, speed=args.speed, skip_bad=args.skip_bad,
