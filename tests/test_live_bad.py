@@ -297,3 +297,20 @@ def test_latency_tracker_counts_only_frames_inside_rows() -> None:
     # the frame at 0.5 s is 0.1 s before its first row: it fell in a gap
     assert lat.counted == 2 and lat.not_included == 1
     assert lat.percentile_ms(50) == pytest.approx(20.0, rel=0.02)
+
+
+def test_float64_live_equals_float64_offline(clean: FrameTable, params: Params) -> None:
+    T = np.linspace(-200.0, 1400.0, 17)
+    W = np.linspace(73.0, 241.0, 17)
+    P = np.linspace(0.0, 400.0, 41)
+    TT, WW, PP = np.meshgrid(T, W, P, indexing="ij")
+    T_pin = 3.0 * TT * (1.0 - PP / 500.0) + 0.01 * WW
+    table = InverseTable.from_axes(T, W, P, T_pin, np.zeros(T_pin.shape, np.int32), dtype=jnp.float64)
+    consts = constants_from_params(params, dtype=jnp.float64)
+    frames = clean.take(slice(0, 20_000))
+    est = LiveEstimator(params, table, consts, dtype=jnp.float64)
+    live = pd.concat([est.feed(c) for c in frames.iter_chunks(700)] + [est.finish()], ignore_index=True)
+    prep_df, _ = preprocess(decode_frames(frames, None, params.can), params, causal=True)
+    off, _ = estimate_samples(prep_df, table, consts, dtype=jnp.float64)
+    _assert_same(live, off)
+    assert live["valid"].mean() > 0.9
