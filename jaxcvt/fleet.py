@@ -33,6 +33,7 @@ import glob
 import hashlib
 import io
 import json
+import logging
 import os
 import re
 import sys
@@ -408,14 +409,17 @@ def start_client(scheduler: str | None, workers: int | None, memory_limit: str |
     dask.config.set({"distributed.worker.multiprocessing-method": "spawn"})
     if scheduler:
         try:
-            return Client(scheduler, timeout="15s"), None
+            return Client(scheduler, timeout="60s"), None
         except OSError as exc:
             raise JaxcvtError(f"cannot reach the Dask scheduler at {scheduler} ({exc}); check the address") from None
     n = workers or os.cpu_count() or 1
+    # Dask's own chatter (nanny warnings at shutdown) is not the user's business; errors still show
+    logging.getLogger("distributed").setLevel(logging.ERROR)
     # one worker per core: keep each worker's XLA on one thread so the workers do not fight
     one_thread = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
     env = {"JAX_PLATFORMS": os.environ.get("JAX_PLATFORMS", "cpu"),
-           "XLA_FLAGS": os.environ.get("XLA_FLAGS", one_thread), "OMP_NUM_THREADS": "1"}
+           "XLA_FLAGS": os.environ.get("XLA_FLAGS", one_thread), "OMP_NUM_THREADS": "1",
+           "DASK_LOGGING__DISTRIBUTED": os.environ.get("DASK_LOGGING__DISTRIBUTED", "error")}
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
                            memory_limit=memory_limit or "auto", env=env)
     return Client(cluster), cluster
@@ -511,10 +515,17 @@ def run_fleet(
                     done({**_row(t, "", "failed", f"{t.path}: the worker was lost ({type(exc).__name__}: {exc})"),
                           "reused": False, "seconds": 0.0})
         finally:
-            if own:
-                client.close()
-            if cluster is not None:
-                cluster.close()
+            # connections closing under a stopping worker are expected at shutdown: keep them quiet
+            quiet = logging.getLogger("distributed")
+            level = quiet.level
+            quiet.setLevel(logging.CRITICAL)
+            try:
+                if own:
+                    client.close()
+                if cluster is not None:
+                    cluster.close()
+            finally:
+                quiet.setLevel(level)
     bar.close()
     t_mapped = time.perf_counter()
 
