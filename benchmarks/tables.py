@@ -72,8 +72,10 @@ def _reference(params: Any, axes: Any, n_per_stage: int, seed: int = 0) -> dict[
     import jax.numpy as jnp
 
     from jaxcvt.hydro.snn import load_nets
+    from jaxcvt.tables.engine import to_device_dtype
     from jaxcvt.transmission.reference import numpy_nets, solve_point_reference
 
+    to_device_dtype("float64")  # the reference runs in Python floats: load the weights unrounded
     nets = numpy_nets(load_nets(dtype=jnp.float64))
     rng = np.random.default_rng(seed)
     n_stages = len(params.transmission.stages)
