@@ -41,9 +41,11 @@ __all__ = [
     "ESTIMATE_FLAG_NAMES",
     "FLAG_LOW_SPEED",
     "FLAG_MISSING_INPUT",
+    "FLAG_NOT_FINITE",
     "FLAG_OUT_OF_TABLE",
     "FLAG_PTO",
     "FLAG_SLIP_EXTRAPOLATED",
+    "FLAG_SLIP_OUT_OF_DOMAIN",
     "FLAG_UNREACHABLE",
     "INVALID_FLAGS",
     "MASKING_TABLE_BITS",
@@ -74,6 +76,8 @@ FLAG_LOW_SPEED = 1 << 10
 FLAG_PTO = 1 << 11
 FLAG_MISSING_INPUT = 1 << 12
 FLAG_SLIP_EXTRAPOLATED = 1 << 13
+FLAG_SLIP_OUT_OF_DOMAIN = 1 << 14
+FLAG_NOT_FINITE = 1 << 15
 
 ESTIMATE_FLAG_NAMES: dict[int, str] = {
     1: "table: U1 speed limit acted in the interpolation cell",
@@ -90,6 +94,8 @@ ESTIMATE_FLAG_NAMES: dict[int, str] = {
     FLAG_PTO: "PTO engaged: the transmission input is unknown",
     FLAG_MISSING_INPUT: "an input signal is missing (NaN)",
     FLAG_SLIP_EXTRAPOLATED: "slip outside the traction fit's range (informational)",
+    FLAG_SLIP_OUT_OF_DOMAIN: "4WD slip outside Eq. (6)'s domain 0..0.5 (or undefined): no traction efficiency",
+    FLAG_NOT_FINITE: "the equations gave no finite force",
 }
 
 
@@ -271,7 +277,18 @@ def drawbar_point(
     P_drawbar = F_d * V_grd
     sfc = jnp.where(P_drawbar > 0, fuel_rate * rho_f / P_drawbar, jnp.nan)  # Eq. (15)
     extrapolated = four_wd & ((slip < c.slip_range[0]) | (slip > c.slip_range[1]))
-    flags = jnp.where(low_speed, FLAG_LOW_SPEED, 0) | jnp.where(extrapolated, FLAG_SLIP_EXTRAPOLATED, 0)
+    # Eq. (6) is a regression over s in [0, 0.5] (seed section 2.1.4); outside it (braking, wheel
+    # spin, V_th ~ 0) its exponentials mean nothing and can overflow: no number there
+    out_of_domain = four_wd & ~((slip >= 0.0) & (slip <= 0.5))
+    not_finite = ~low_speed & ~out_of_domain & ~jnp.isfinite(F_d) & jnp.isfinite(T_pin)
+    F_d = jnp.where(out_of_domain | not_finite, jnp.nan, F_d)
+    sfc = jnp.where(out_of_domain | not_finite, jnp.nan, sfc)
+    flags = (
+        jnp.where(low_speed, FLAG_LOW_SPEED, 0)
+        | jnp.where(extrapolated, FLAG_SLIP_EXTRAPOLATED, 0)
+        | jnp.where(out_of_domain & ~low_speed, FLAG_SLIP_OUT_OF_DOMAIN, 0)
+        | jnp.where(not_finite, FLAG_NOT_FINITE, 0)
+    )
     return F_d, slip, sfc, flags.astype(jnp.int32)
 
 
@@ -319,7 +336,14 @@ DRAWBAR_UNITS: dict[str, str] = {
 
 #: Estimate bits that make a sample invalid (informational bits 16, 64 and slip extrapolation do not).
 INVALID_FLAGS = (
-    MASKING_TABLE_BITS | FLAG_OUT_OF_TABLE | FLAG_UNREACHABLE | FLAG_LOW_SPEED | FLAG_PTO | FLAG_MISSING_INPUT
+    MASKING_TABLE_BITS
+    | FLAG_OUT_OF_TABLE
+    | FLAG_UNREACHABLE
+    | FLAG_LOW_SPEED
+    | FLAG_PTO
+    | FLAG_MISSING_INPUT
+    | FLAG_SLIP_OUT_OF_DOMAIN
+    | FLAG_NOT_FINITE
 )
 
 

@@ -29,3 +29,31 @@ def default_toml() -> Path:
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
+
+
+@pytest.fixture(scope="session")
+def cache_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One table cache per test session, shared by the xdist workers (builds take a file lock).
+
+    ``JAXCVT_TEST_CACHE=DIR`` reuses tables across local runs (CI leaves it unset and builds afresh).
+    """
+    import os
+
+    if os.environ.get("JAXCVT_TEST_CACHE"):
+        d = Path(os.environ["JAXCVT_TEST_CACHE"])
+        d.mkdir(parents=True, exist_ok=True)
+        return d
+    base = tmp_path_factory.getbasetemp()
+    root = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+    d = root / "jaxcvt-tables-cache"
+    d.mkdir(exist_ok=True)
+    return d
+
+
+@pytest.fixture(scope="session")
+def default_table(cache_dir: Path) -> Path:
+    """The full default table, built on CPU once per session (as CI does)."""
+    from jaxcvt.config import load_params
+    from jaxcvt.tables.build import build_or_load_cached
+
+    return build_or_load_cached(load_params(DEFAULT_TOML), cache_dir)

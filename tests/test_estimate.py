@@ -79,6 +79,23 @@ def test_drawbar_equations_by_hand():
     assert flags[0] == 0 and flags[1] == 0
 
 
+def test_slip_outside_eq6_domain_is_masked_not_exploded():
+    """Braking in 4WD (V_grd > V_th) would overflow Eq. (6)'s exp(H s): masked with its own bit."""
+    c = est.DrawbarConstants.make(
+        eta_m=0.97, n_2wd=2, n_4wd=3, traction=(0.902, -1.322, -0.587, -27.46),
+        density=(960.0, -0.1, -1e-3, 1e-6), V_grd_min=0.3, dtype=jnp.float64,
+    )
+    one = jnp.ones(3)
+    F_d, slip, sfc, flags = (np.asarray(a) for a in est.drawbar(
+        c, 3000.0 * one, 50.0 * one, jnp.array([1.0, 2.0, 2.0]), jnp.array([4.0, 2.0, 4.0]),
+        jnp.array([True, True, False]), 1e-5 * one, 300.0 * one))
+    assert slip[0] == pytest.approx(-3.0)
+    assert np.isnan(F_d[0]) and np.isnan(sfc[0]) and flags[0] & est.FLAG_SLIP_OUT_OF_DOMAIN
+    assert np.isfinite(F_d[1]) and not flags[1] & est.FLAG_SLIP_OUT_OF_DOMAIN
+    assert np.isfinite(F_d[2]) and flags[2] == 0  # 2WD: eta_TE = 1 whatever the slip
+    assert est.FLAG_SLIP_OUT_OF_DOMAIN & est.INVALID_FLAGS and est.FLAG_NOT_FINITE & est.INVALID_FLAGS
+
+
 def test_brixius_peaks_as_model_notes_say():
     s = jnp.linspace(0.02, 0.4, 3801)
     te = np.asarray(est.brixius_traction_efficiency(s, 30.0))

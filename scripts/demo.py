@@ -1,0 +1,111 @@
+"""`make demo`: the main job on the embedded default machine, written into ``out/``.
+
+1. build the synthetic efficiency maps and draw the nets against them (seed Figs. A1-A2);
+2. build the default transmission tables (cached by parameter hash in ``.cache/tables``),
+   run the physical checks and draw the table figures (Fig. A4, efficiency bells, traction curve);
+3. simulate a 20-minute mixed working day as a J1939 BLF log with wheel-force-transducer data;
+4. estimate drawbar force, slip and SFC from the log alone, validate against the transducers,
+   and write ``out/report.md``, the figures and the Parquet files.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _stage(title: str) -> float:
+    print(f"== {title}", flush=True)
+    return time.perf_counter()
+
+
+def _done(t0: float, what: str) -> None:
+    print(f"   {what} ({time.perf_counter() - t0:.1f} s)", flush=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", type=Path, default=ROOT / "out")
+    parser.add_argument("--params", type=Path, default=ROOT / "tables" / "default.toml")
+    parser.add_argument("--cache", type=Path, default=ROOT / ".cache" / "tables")
+    parser.add_argument("--minutes", type=float, default=20.0, help="length of the simulated working day")
+    parser.add_argument("--seed", type=int, default=1)
+    args = parser.parse_args(argv)
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    t_start = time.perf_counter()
+
+    from jaxcvt.config import load_params
+    from jaxcvt.errors import JaxcvtError
+
+    try:
+        params = load_params(args.params)
+
+        from jaxcvt.hydro import figures as hydro_figures
+        from jaxcvt.hydro.maps import build_maps, write_maps
+
+        t0 = _stage("1. hydrostatic efficiency maps (synthetic substitute) and nets")
+        maps_path = write_maps(build_maps(params), out / "maps.h5")
+        figs = hydro_figures.write_figures(maps_path, out / "figures")
+        _done(t0, f"{maps_path}, {len(figs)} figures")
+
+        from jaxcvt.tables import figures as tables_figures
+        from jaxcvt.tables.build import build_or_load_cached
+        from jaxcvt.tables.checks import format_report, run_checks
+
+        t0 = _stage("2. transmission tables (JAX grid solve, cached by parameter hash)")
+        table_path = build_or_load_cached(params, args.cache, progress=True)
+        results = run_checks(table_path)
+        report = format_report(table_path, results)
+        (out / "tables_check.txt").write_text(report + "\n")
+        checks_ok = not any(r.passed is False for r in results)
+        figs = tables_figures.write_figures(table_path, out / "figures")
+        _done(t0, f"{table_path.name}: physical checks {'passed' if checks_ok else 'FAILED'}, {len(figs)} figures")
+
+        from jaxcvt.sim.run import simulate
+
+        t0 = _stage(f"3. simulated {args.minutes:g}-minute mixed working day (J1939 BLF + WFT sidecar)")
+        simulate("day", params, out / "sim", minutes=args.minutes, fmt="blf", seed=args.seed, progress=True)
+        log, wft_csv = out / "sim" / "day.blf", out / "sim" / "day.wft.csv"
+        _done(t0, f"{log} ({log.stat().st_size / 1e6:.1f} MB)")
+
+        from jaxcvt.analysis.report import read_wft_csv, validate, write_report
+        from jaxcvt.estimate import DRAWBAR_UNITS
+        from jaxcvt.io import write_parquet_atomic
+        from jaxcvt.pipeline import drawbar_from_log, estimation_table
+
+        t0 = _stage("4. drawbar force and SFC from the CAN log, validated against the transducers")
+        table = estimation_table(table_path, params)
+        result = drawbar_from_log(log, params, table)
+        write_parquet_atomic(result.samples, out / "drawbar.parquet", DRAWBAR_UNITS, meta=result.summary())
+        v = validate(result.samples, read_wft_csv(wft_csv))
+        write_report(v, out, title="simulated mixed working day (default machine)")
+        j = v.as_json()
+        _done(t0, f"{result.estimate['valid']} valid samples of {result.estimate['samples']}")
+    except JaxcvtError as exc:
+        print(f"demo: error: {exc}", file=sys.stderr)
+        return 2
+
+    summary = {
+        "tables": str(table_path),
+        "tables_checks_passed": checks_ok,
+        "valid_share_of_moving": result.estimate["valid_share_of_moving"],
+        "validation": j,
+        "wall_s": time.perf_counter() - t_start,
+    }
+    (out / "demo_summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
+    print(
+        f"demo done in {summary['wall_s']:.0f} s: out/report.md  |  Med {j['med_N'] / 1e3:.3f} kN, "
+        f"IQR {j['iqr_N'] / 1e3:.3f} kN, NRMSE {j['nrmse']:.3f}, AC {j['ac']:.3f}, "
+        f"mean measured force {j['mean_measured_N'] / 1e3:.1f} kN"
+    )
+    return 0 if checks_ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

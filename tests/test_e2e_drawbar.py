@@ -1,0 +1,96 @@
+"""End to end on simulated logs (issue 6 item 5): the estimate recovers the true drawbar force.
+
+Simulated RT2, FD2 and FT1 logs (J1939 quantisation, timing jitter, WFT noise) go through
+``jaxcvt validate`` with the full default table; the bounds are on what lookup, quantisation,
+resampling and filtering may lose on data the model itself generated. The truth is compared
+independently here too (low-passed like the measurement: 4th order, 1 Hz, zero-phase).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import signal as sps
+
+from jaxcvt.cli import main
+from jaxcvt.sim.writer import LOG_START
+
+
+def _lowpass(x: np.ndarray) -> np.ndarray:
+    sos = sps.butter(4, 1.0, fs=100.0, output="sos")
+    return sps.sosfiltfilt(sos, x)
+
+
+@pytest.mark.parametrize(("mission", "minutes", "seed"), [("RT2", 4.0, 11), ("FD2", 3.0, 12), ("FT1", 3.0, 13)])
+def test_simulated_log_recovers_the_true_force(mission, minutes, seed, tmp_path, default_table):
+    sim = tmp_path / "sim"
+    assert main(["simulate", "--mission", mission, "--minutes", str(minutes), "--seed", str(seed),
+                 "--format", "blf", "--out", str(sim)]) == 0
+    log = sim / f"{mission}.blf"
+    out = tmp_path / "val"
+    assert main(["validate", str(log), "--tables", str(default_table), "--measured", str(sim / f"{mission}.wft.csv"),
+                 "--out", str(out), "--bootstrap", "300"]) == 0
+    rep = json.loads((out / "report.json").read_text())
+    mean_F = rep["mean_measured_N"]
+    assert abs(rep["med_N"]) <= max(1.0e3, 0.02 * mean_F), rep
+    assert rep["iqr_N"] <= max(1.0e3, 0.05 * mean_F), rep
+    assert 0.97 <= rep["ac"] <= 1.03, rep
+    assert rep["nrmse"] <= 0.05, rep
+    lo, hi = rep["med_ci_N"]
+    assert lo <= rep["med_N"] <= hi
+
+    # independently of the report: the estimate against the noise-free truth
+    est = pd.read_parquet(out / "drawbar.parquet")
+    truth = pd.read_parquet(sim / f"{mission}.truth.parquet")
+    F_true = np.interp(est["time"] - LOG_START, truth["time"], _lowpass(truth["F_d"].to_numpy()))
+    moving = est["V_grd"].to_numpy() >= 0.5 / 3.6
+    valid = est["valid"].to_numpy()
+    assert valid[moving].mean() >= 0.8
+    e = est["F_d"].to_numpy()[valid] - F_true[valid]
+    q25, q50, q75 = np.percentile(e, [25, 50, 75])
+    mean_true = F_true[valid].mean()
+    assert abs(q50) <= max(1.0e3, 0.02 * mean_true)
+    assert q75 - q25 <= max(1.0e3, 0.05 * mean_true)
+    assert {"time", "F_d", "V_grd", "slip", "T_pin", "sfc", "valid", "flags"} <= set(est.columns)
+    figures = {p.name for p in out.iterdir()}
+    assert {"report.md", "force_kde.png", "load_spectra.pdf", "error_kde_bisector.png"} <= figures
+
+
+def test_causal_and_from_log(tmp_path, default_table):
+    sim = tmp_path / "sim"
+    assert main(["simulate", "--mission", "FT1", "--minutes", "1.5", "--seed", "21", "--format", "candump",
+                 "--out", str(sim)]) == 0
+    log = next(p for p in sim.iterdir() if p.name.startswith("FT1.") and p.suffix == ".log")
+    offline, causal = tmp_path / "offline.parquet", tmp_path / "causal.parquet"
+    assert main(["drawbar", str(log), "--tables", str(default_table), "--out", str(offline)]) == 0
+    assert main(["drawbar", str(log), "--tables", str(default_table), "--causal", "--out", str(causal)]) == 0
+    a, b = pd.read_parquet(offline), pd.read_parquet(causal)
+    both = a["valid"].to_numpy() & b["valid"].to_numpy()
+    assert both.mean() > 0.7
+    # the causal filter lags: agreement in level, not sample by sample
+    assert abs(np.median(a["F_d"][both]) - np.median(b["F_d"][both])) < 1.5e3
+    out = tmp_path / "val"
+    assert main(["validate", str(log), "--tables", str(default_table), "--from-log", "--out", str(out),
+                 "--bootstrap", "100"]) == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert abs(rep["med_N"]) < 1.5e3
+
+
+def test_bad_inputs_are_one_line_errors(tmp_path, default_table, capsys):
+    missing = tmp_path / "nope.blf"
+    assert main(["drawbar", str(missing), "--tables", str(default_table), "--out", str(tmp_path / "x.parquet")]) != 0
+    err = capsys.readouterr().err
+    assert "nope.blf" in err and "Traceback" not in err
+    other = tmp_path / "other.toml"
+    other.write_text(Path(__file__).resolve().parent.parent.joinpath("tables/default.toml").read_text()
+                     .replace("p_max_bar = 450", "p_max_bar = 420"))
+    sim = tmp_path / "sim"
+    assert main(["simulate", "--mission", "RT1", "--minutes", "0.3", "--out", str(sim)]) == 0
+    rc = main(["drawbar", str(sim / "RT1.blf"), "--params", str(other), "--tables", str(default_table),
+               "--out", str(tmp_path / "y.parquet")])
+    assert rc != 0
+    assert "other parameters" in capsys.readouterr().err
