@@ -107,10 +107,11 @@ def run(quick: bool) -> dict[str, Any]:
     else:
         axes = full
     stages = list(range(len(params.transmission.stages)))
-    ref = _reference(params, axes, 50 if quick else 250)
     out: dict[str, Any] = {"grid": list(axes.shape), "stages": len(stages), "quick": quick}
-    for dtype in ("float32", "float64"):
-        r = _solve_grid(params, dtype, axes, stages, 12)
+    # float32 first: nothing has switched JAX's x64 mode on yet
+    solved = {dtype: _solve_grid(params, dtype, axes, stages, 12) for dtype in ("float32", "float64")}
+    ref = _reference(params, axes, 50 if quick else 250)
+    for dtype, r in solved.items():
         r["speedup"] = r["points_per_s"] / ref["points_per_s"]
         if dtype == "float32":
             out.update(
