@@ -84,9 +84,7 @@ def _check(args: argparse.Namespace) -> int:
     results = run_checks(args.file, recompute=not args.no_recompute, n_sample=args.sample)
     if args.json:
         print(
-            json.dumps(
-                [{"number": r.number, "name": r.name, "passed": r.passed, "detail": r.detail} for r in results]
-            )
+            json.dumps([{"number": r.number, "name": r.name, "passed": r.passed, "detail": r.detail} for r in results])
         )
     else:
         print(format_report(args.file, results))

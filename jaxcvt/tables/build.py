@@ -391,7 +391,5 @@ def build_or_load_cached(
                     return path
             except TableError:
                 path.unlink(missing_ok=True)  # damaged or stale: rebuild
-        build_tables(
-            params, path, dtype=dtype, lossless=lossless, nets_dir=nets_dir, progress=progress, **build_kwargs
-        )
+        build_tables(params, path, dtype=dtype, lossless=lossless, nets_dir=nets_dir, progress=progress, **build_kwargs)
     return path

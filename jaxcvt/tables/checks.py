@@ -199,8 +199,11 @@ def run_checks(
                     bad_where.append(f"/stage{k}/{name} ({nb})")
         results.append(
             CheckResult(
-                0, "schema and finite values", n_bad == 0,
-                "every dataset present, every stored float finite" if n_bad == 0
+                0,
+                "schema and finite values",
+                n_bad == 0,
+                "every dataset present, every stored float finite"
+                if n_bad == 0
                 else f"{n_bad} NaN/inf values in {', '.join(bad_where[:6])}",
                 {"n_nonfinite": n_bad},
             )
@@ -305,7 +308,9 @@ def run_checks(
 
         results.append(
             CheckResult(
-                3, "w_pin strictly monotone along each sweep", mono_viol == 0 and mono_n > 0,
+                3,
+                "w_pin strictly monotone along each sweep",
+                mono_viol == 0 and mono_n > 0,
                 f"{mono_viol} of {mono_n} neighbouring unlimited pairs not increasing"
                 + (f" ({'; '.join(mono_where)})" if mono_where else ""),
                 {"violations": mono_viol, "pairs": mono_n, "where": mono_where},
@@ -315,7 +320,9 @@ def run_checks(
         if lossless:
             results.append(
                 CheckResult(
-                    4, "0 < eta_total <= 1", eta_viol == 0,
+                    4,
+                    "0 < eta_total <= 1",
+                    eta_viol == 0,
                     f"loss-free table: eta_total in [{eta_min:.6g}, {eta_max:.6g}] on {eta_n} points; bell/valley"
                     " not applicable",
                 )
@@ -323,7 +330,9 @@ def run_checks(
         else:
             results.append(
                 CheckResult(
-                    4, "0 < eta_total <= 1, valley at the shifts", eta_viol == 0 and eta_n > 0 and valley_ok,
+                    4,
+                    "0 < eta_total <= 1, valley at the shifts",
+                    eta_viol == 0 and eta_n > 0 and valley_ok,
                     f"{eta_viol} of {eta_n} converged unlimited forward points outside (0, 1] (range"
                     f" [{eta_min:.4g}, {eta_max:.4g}]); {n_backwards} points flagged backwards and {n_mismatch} flagged"
                     f" mode-mismatch (256), not counted; {valley_detail}",
@@ -334,7 +343,9 @@ def run_checks(
         ok5 = worst_over <= rtol and unflagged_reduction == 0 and p_bit_off_limit == 0 and p_branch_stage1
         results.append(
             CheckResult(
-                5, "limits respected and flagged", ok5,
+                5,
+                "limits respected and flagged",
+                ok5,
                 "max excess over the limits: "
                 + ", ".join(f"{k} {max(v, 0.0):.2g}" for k, v in over.items())
                 + f" (slack {rtol:g}); {unflagged_reduction} reduced-torque points without bit 4/8;"
@@ -347,7 +358,9 @@ def run_checks(
         share = n_conv / max(n_tot, 1)
         results.append(
             CheckResult(
-                6, "convergence", share >= CONVERGED_MIN and conv_flag_mismatch == 0,
+                6,
+                "convergence",
+                share >= CONVERGED_MIN and conv_flag_mismatch == 0,
                 f"{share * 100:.4f} % of {n_tot} points converged (minimum {CONVERGED_MIN * 100:g} %);"
                 f" {conv_flag_mismatch} points whose bit 128 disagrees with converged",
                 {"share": share, "mismatch": conv_flag_mismatch},
