@@ -661,7 +661,12 @@ class RowWriter:
         self.emitted += len(rows)
         return len(rows)
 
-    def close(self) -> None:
+    def close(self, *, discard: bool = False) -> None:
+        """Finish the file (rename ``FILE.partial`` to ``FILE``), or with ``discard`` remove it."""
+        if self._partial is not None and discard:
+            self._f.close()
+            self._partial.unlink(missing_ok=True)
+            self._partial = None
         if self._partial is not None:
             if self.fmt == "csv" and not self._header:
                 self._f.write(",".join(LIVE_COLUMNS) + "\n")
@@ -776,6 +781,7 @@ def run_live(
     reader_opts: dict[str, Any] | None = None,
     merge_frames: int = 1 << 16,
     pull_every_s: float = 0.0,
+    close_writer: bool = True,
 ) -> LiveStats:
     """Read ``bus`` and estimate until ``stop`` is set, ``duration_s`` passes, or ``until_done(reader)`` is
     true with nothing left to process (the replay's end). ``on_start`` runs once the reader listens.
@@ -917,7 +923,8 @@ def run_live(
                 plotter.add(last)
         if plotter is not None:
             plotter.update(force=True)
-        writer.close()
+        if close_writer:
+            writer.close()
     stats.frames_received = reader.frames_received
     stats.frames_dropped = reader.frames_dropped
     stats.bus_errors = reader.bus_errors
@@ -1083,7 +1090,8 @@ def run_live_replay(
 
     try:
         stats = run_live(rx, estimator, writer, until_done=done, on_start=player.start, plot=plot, status=status,
-                         reader_opts=reader_opts, pull_every_s=pull_every_s)
+                         reader_opts=reader_opts, pull_every_s=pull_every_s, close_writer=False)
+        writer.close(discard=player.error is not None)  # a log that cannot be read leaves no output
     finally:
         player.stop()
         if player.is_alive():

@@ -148,3 +148,16 @@ def test_cli_live_needs_a_bus_or_a_replay(capsys: pytest.CaptureFixture[str]) ->
     assert "--interface IFACE --channel CH" in capsys.readouterr().err
     assert main(["live", "--replay", "x.blf", "--interface", "socketcan"]) == 2
     assert "in-process virtual bus" in capsys.readouterr().err
+
+
+def test_cli_live_replay_of_a_damaged_log_is_an_error_and_leaves_no_output(
+    live_setup: tuple[Params, Path, Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    _, toml, table_path, _ = live_setup
+    bad = tmp_path / "bad.blf"
+    bad.write_bytes(b"not a BLF file at all")
+    out = tmp_path / "live.csv"
+    assert main(["live", "--replay", str(bad), "--out", str(out), "--quiet", "--params", str(toml),
+                 "--tables", str(table_path)]) == 2
+    assert "not a BLF file" in capsys.readouterr().err
+    assert not out.exists() and not out.with_name("live.csv.partial").exists()

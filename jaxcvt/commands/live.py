@@ -80,6 +80,10 @@ def handler(args: argparse.Namespace) -> int:
         raise ConfigError(f"--pull-every {args.pull_every}: must be a number of seconds >= 0")
     if args.duration is not None and not (args.duration > 0 and math.isfinite(args.duration)):
         raise ConfigError(f"--duration {args.duration}: must be a positive number of seconds")
+    if args.replay is not None and not args.replay.is_file():
+        from jaxcvt.errors import LogFormatError
+
+        raise LogFormatError(f"{args.replay}: log not found; give a CAN log (BLF, ASC, MF4, TRC, candump, CSV)")
     status = None if args.quiet else sys.stderr
     params = load_params(args.params)
     table_path = resolve_tables(params, args.tables, args.cache)
@@ -112,7 +116,7 @@ def handler(args: argparse.Namespace) -> int:
                 signal.signal(signal.SIGTERM, previous)
                 bus.shutdown()
     except BaseException:
-        writer.close()
+        writer.close(discard=True)
         raise
     report = stats_dict(stats)
     report["tables"] = str(table_path)
