@@ -45,6 +45,7 @@ from typing import Any
 
 import numpy as np
 
+from jaxcvt import units
 from jaxcvt.errors import ConfigError, JaxcvtError
 
 __all__ = [
@@ -342,7 +343,7 @@ def _map_file(task: FileTask, sha: str, params: Any, table: Any, consts: Any, np
     rate = None
     if bearing is not None and len(bearing):
         # SPN 165 arrives in degrees (the DBC's unit); jaxcvt.units has no degree entry yet
-        rate = heading_rate(t, np.asarray(bearing.time), np.deg2rad(np.asarray(bearing.value)))
+        rate = heading_rate(t, np.asarray(bearing.time), units.deg_to_rad(np.asarray(bearing.value)))
     mode, mode_rep = classify_modes(t, df["V_grd"].to_numpy(np.float64), df["F_d"].to_numpy(np.float64),
                                     df["four_wd"].to_numpy(bool), df["pto"].to_numpy(bool), rate, params.maps.modes)
     if not mode_rep.heading_available:

@@ -19,6 +19,7 @@ __all__ = [
     "LPH_TO_M3_S",
     "RPM_TO_RAD_S",
     "bar_to_pa",
+    "deg_to_rad",
     "degc_to_k",
     "from_unit",
     "k_to_degc",
@@ -29,6 +30,7 @@ __all__ = [
     "m_s_to_kmh",
     "pa_to_bar",
     "rad_s_to_rpm",
+    "rad_to_deg",
     "rpm_to_rad_s",
     "to_unit",
 ]
@@ -42,6 +44,7 @@ LPH_TO_M3_S = 1.0e-3 / 3600.0
 KELVIN_OFFSET = 273.15
 KN_TO_N = 1.0e3
 KW_TO_W = 1.0e3
+DEG_TO_RAD = math.pi / 180.0
 KNOT_TO_M_S = 1852.0 / 3600.0  # international knot (NMEA speed over ground)
 
 
@@ -77,6 +80,14 @@ def m3_s_to_lph(x: Any) -> Any:
     return x / LPH_TO_M3_S
 
 
+def deg_to_rad(x: Any) -> Any:
+    return x * DEG_TO_RAD
+
+
+def rad_to_deg(x: Any) -> Any:
+    return x / DEG_TO_RAD
+
+
 def knot_to_m_s(x: Any) -> Any:
     return x * KNOT_TO_M_S
 
@@ -106,6 +117,7 @@ _CONVERSIONS: dict[str, tuple[Callable[[Any], Any], Callable[[Any], Any]]] = {
     "kW": (lambda x: x * KW_TO_W, lambda x: x / KW_TO_W),
     "percent": (lambda x: x / 100.0, lambda x: x * 100.0),
     "knot": (knot_to_m_s, lambda x: x / KNOT_TO_M_S),
+    "deg": (deg_to_rad, rad_to_deg),
 }
 _SI = {"rad/s", "Nm", "N m", "Pa", "m/s", "W", "m3", "m^3", "m3/s", "K", "N", "m", "kg", "s", "-", ""}
 
