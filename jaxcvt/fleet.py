@@ -342,7 +342,7 @@ def _map_file(task: FileTask, sha: str, params: Any, table: Any, consts: Any, np
     bearing = decoded.get(165)
     rate = None
     if bearing is not None and len(bearing):
-        # SPN 165 arrives in degrees (the DBC's unit); jaxcvt.units has no degree entry yet
+        # SPN 165 arrives in degrees (the DBC's unit)
         rate = heading_rate(t, np.asarray(bearing.time), units.deg_to_rad(np.asarray(bearing.value)))
     mode, mode_rep = classify_modes(t, df["V_grd"].to_numpy(np.float64), df["F_d"].to_numpy(np.float64),
                                     df["four_wd"].to_numpy(bool), df["pto"].to_numpy(bool), rate, params.maps.modes)
@@ -356,7 +356,7 @@ def _map_file(task: FileTask, sha: str, params: Any, table: Any, consts: Any, np
                             df["sfc"].to_numpy(np.float64), sfc_engine, valid, mode, edges, 1.0 / params.prep.fs)
 
     stages["modes_aggregate"], clock = time.process_time() - clock, time.process_time()
-    units = {**est.DRAWBAR_UNITS, "mode": "index into " + ",".join(MODE_NAMES), "sfc_engine": "g/kWh"}
+    column_units = {**est.DRAWBAR_UNITS, "mode": "index into " + ",".join(MODE_NAMES), "sfc_engine": "g/kWh"}
     meta = {"log": str(path), "sha256": sha, "machine": task.machine, "params": params.source,
             "params_sha256": params.text_sha256, "status": status}
     dates = _dates(t)
@@ -366,7 +366,7 @@ def _map_file(task: FileTask, sha: str, params: Any, table: Any, consts: Any, np
         rel = Path("samples") / f"machine={task.machine}" / f"date={d}" / f"{stem}.parquet"
         sel = dates == d
         write_parquet_atomic(df.loc[sel].reset_index(drop=True) if not sel.all() else df, Path(task.out_dir) / rel,
-                             units, meta=meta)
+                             column_units, meta=meta)
         files.append(str(rel))
     agg.to_npz(npz)
     stages["write"] = time.process_time() - clock
