@@ -65,19 +65,20 @@ __all__ = [
 ]
 
 # Table bits (jaxcvt.transmission.flags): 1 U1 speed, 2 U2 speed, 4 pressure, 8 wheel torque,
-# 16 net input clamped, 32 pinion backwards, 64 stage overlap, 128 not converged.
-#: Table bits that mask a sample: a limit acted, the pinion turned backwards, or no convergence.
-#: Bit 16 (a net input at its map's edge) and bit 64 (lower stage kept at an overlap) only inform.
-MASKING_TABLE_BITS = 1 | 2 | 4 | 8 | 32 | 128
+# 16 net input clamped, 32 pinion backwards, 64 stage overlap, 128 not converged, 256 mode mismatch
+# (no physical static solution). Bits 1..2048 are reserved for the table; the estimate's own start at 4096.
+#: Table bits that mask a sample: a limit acted, the pinion turned backwards, no convergence, or no
+#: physical solution. Bit 16 (a net input at its map's edge) and bit 64 (lower stage kept) only inform.
+MASKING_TABLE_BITS = 1 | 2 | 4 | 8 | 32 | 128 | 256
 
-FLAG_OUT_OF_TABLE = 1 << 8
-FLAG_UNREACHABLE = 1 << 9
-FLAG_LOW_SPEED = 1 << 10
-FLAG_PTO = 1 << 11
-FLAG_MISSING_INPUT = 1 << 12
-FLAG_SLIP_EXTRAPOLATED = 1 << 13
-FLAG_SLIP_OUT_OF_DOMAIN = 1 << 14
-FLAG_NOT_FINITE = 1 << 15
+FLAG_OUT_OF_TABLE = 1 << 12
+FLAG_UNREACHABLE = 1 << 13
+FLAG_LOW_SPEED = 1 << 14
+FLAG_PTO = 1 << 15
+FLAG_MISSING_INPUT = 1 << 16
+FLAG_SLIP_EXTRAPOLATED = 1 << 17
+FLAG_SLIP_OUT_OF_DOMAIN = 1 << 18
+FLAG_NOT_FINITE = 1 << 19
 
 ESTIMATE_FLAG_NAMES: dict[int, str] = {
     1: "table: U1 speed limit acted in the interpolation cell",
@@ -88,6 +89,7 @@ ESTIMATE_FLAG_NAMES: dict[int, str] = {
     32: "table: pinion turning backwards",
     64: "table: stage overlap near a shift, lower stage kept (informational)",
     128: "table: not converged",
+    256: "table: mode mismatch, no physical static solution (overrun near geared neutral)",
     FLAG_OUT_OF_TABLE: "sample outside the table's axes",
     FLAG_UNREACHABLE: "pinion speed not reachable at this engine point (NaN cell)",
     FLAG_LOW_SPEED: "ground speed below the threshold",
