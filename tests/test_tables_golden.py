@@ -9,7 +9,6 @@ parameter hash; a fresh session builds afresh.
 from __future__ import annotations
 
 import csv
-import os
 from pathlib import Path
 
 import numpy as np
@@ -31,19 +30,7 @@ FLOORS = {"omega_pin": 1.0, "T_pin": 1.0, "omega_u1": 1e-2, "omega_u2": 1e-2, "T
           "T_ice_effective": 100.0}  # fmt: skip
 
 
-@pytest.fixture(scope="session")
-def cache_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    base = tmp_path_factory.getbasetemp()
-    # xdist workers get base/popen-gwN; their parent is shared by the session
-    root = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
-    d = root / "jaxcvt-tables-cache"
-    d.mkdir(exist_ok=True)
-    return d
-
-
-@pytest.fixture(scope="session")
-def default_table(cache_dir: Path) -> Path:
-    return build_or_load_cached(load_params(DEFAULT), cache_dir)
+# cache_dir and default_table are the session fixtures of tests/conftest.py (one build per session)
 
 
 @pytest.fixture(scope="session")
