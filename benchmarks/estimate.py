@@ -5,14 +5,16 @@ built (``jaxcvt tables build`` or ``make demo``), otherwise a smooth synthetic t
 default shape (said in the output). The baseline is the obvious NumPy path: scipy's
 ``RegularGridInterpolator`` (linear) for T_pin, then the same equations in NumPy.
 
-The end-to-end figure (read, decode, preprocess, estimate a simulated BLF log, in
-tractor-hours per second) is measured when the simulator and the CAN front end are
-available.
+The end-to-end figure reads, decodes, preprocesses and estimates a simulated BLF log (a
+mixed working day with background traffic, 1,500 frames/s) and is given in tractor-hours per
+second of wall time.
 """
 
 from __future__ import annotations
 
+import tempfile
 import time
+from pathlib import Path
 from typing import Any
 
 import jax
@@ -22,6 +24,46 @@ from scipy.interpolate import RegularGridInterpolator
 
 from benchmarks._common import best_of
 from jaxcvt import estimate as est
+
+ROOT = Path(__file__).resolve().parent.parent
+CACHE = ROOT / ".cache" / "tables"
+
+
+def _default_table() -> tuple[Path, Any]:
+    """The default table (built into the cache first when missing) and its parameters."""
+    from jaxcvt.config import load_params
+    from jaxcvt.tables.build import build_or_load_cached
+
+    params = load_params()
+    return build_or_load_cached(params, CACHE, progress=False), params
+
+
+def _end_to_end(quick: bool) -> dict[str, Any]:
+    """Read, decode, preprocess and estimate a simulated BLF day: tractor-hours per second."""
+    from jaxcvt.pipeline import drawbar_from_log, estimation_table
+    from jaxcvt.sim.run import simulate
+
+    table_path, params = _default_table()
+    minutes = 2.0 if quick else 10.0
+    with tempfile.TemporaryDirectory() as tmp:
+        simulate("day", params, tmp, minutes=minutes, fmt="blf", seed=3, background=True)
+        log = Path(tmp) / "day.blf"
+        t0 = time.perf_counter()
+        table = estimation_table(table_path, params)
+        load_s = time.perf_counter() - t0
+        drawbar_from_log(log, params, table)  # warm: compile once, as a batch worker would
+        t0 = time.perf_counter()
+        result = drawbar_from_log(log, params, table)
+        run_s = time.perf_counter() - t0
+        frames = int(result.decode.frames)
+    hours = minutes / 60.0
+    return {
+        "e2e_log": f"simulated {minutes:g}-minute day, BLF, background traffic, {frames} frames",
+        "e2e_seconds": run_s,
+        "e2e_frames_per_s": frames / run_s,
+        "tractor_hours_per_s": hours / run_s,
+        "table_load_s": load_s,
+    }
 
 
 def _table(quick: bool) -> tuple[str, tuple[np.ndarray, ...]]:
@@ -47,8 +89,19 @@ def _numpy_baseline(interp: RegularGridInterpolator, q: np.ndarray, cols: dict[s
     return cols["fuel_rate"] * rho / (F_d * V_grd)
 
 
+def _real_inverse() -> tuple[str, tuple[np.ndarray, ...]]:
+    from jaxcvt.tables.store import open_tables
+
+    path, params = _default_table()
+    with open_tables(path, params) as t:
+        inv = t.read_inverse()
+        axes = (t.T_ice, t.omega_ice, inv["omega_pin"])
+    T_pin = np.asarray(inv["T_pin"], dtype=np.float32)
+    return f"default table {path.name} {T_pin.shape}", (*axes, T_pin, np.asarray(inv["limits"]))
+
+
 def run(quick: bool = False) -> dict[str, Any]:
-    source, (T, W, P, T_pin, limits) = _table(quick)
+    source, (T, W, P, T_pin, limits) = _table(quick) if quick else _real_inverse()
     n = 200_000 if quick else 2_000_000
     rng = np.random.default_rng(0)
     # a log is time-ordered: 100 Hz samples drift slowly through the table (slow waves plus noise),
@@ -104,7 +157,9 @@ def run(quick: bool = False) -> dict[str, Any]:
     agree = float(np.nanmax(np.abs(np.asarray(sfc_jax) - sfc_np) / np.abs(sfc_np)))
 
     samples_per_s = n / jax_s
+    e2e = _end_to_end(quick)
     return {
+        **e2e,
         "table": source,
         "samples": n,
         "samples_per_s": samples_per_s,
@@ -115,6 +170,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         "sample_order": "time-ordered 100 Hz trajectory (random order reported separately)",
         "compile_s": compile_s,
         "tractor_hours_per_s_lookup_only": samples_per_s / (100.0 * 3600.0),
+        "max_rel_diff_note": "SFC of both paths on the first 1000 samples where both are finite",
         "max_rel_diff_sfc_vs_baseline": agree,
         "dtype": "float32",
     }
