@@ -30,9 +30,8 @@ def build_parser() -> argparse.ArgumentParser:
         try:
             module = importlib.import_module(name)
         except ModuleNotFoundError as exc:
-            if exc.name == name:  # the command module itself is not built yet
-                continue
-            broken.append(f"{name.rsplit('.', 1)[-1]} (missing dependency {exc.name})")
+            # an optional dependency missing for one command must not break the others: say so in --help
+            broken.append(f"{name.rsplit('.', 1)[-1]} (missing module {exc.name})")
             continue
         module.register(sub)
     if broken:
