@@ -36,7 +36,6 @@ from typing import Any
 
 import numpy as np
 
-from jaxcvt import units
 from jaxcvt.can.frames import FrameTable
 from jaxcvt.config import Params, load_params
 
@@ -47,31 +46,9 @@ GOAL_FRAMES_PER_S = 20_000.0
 
 def bus_frames(params: Params, seconds: float, seed: int = 11) -> FrameTable:
     """A steady 4WD pull at about 1900 rpm with background traffic, as the simulator writes it."""
-    from jaxcvt.sim.writer import build_frames
+    from jaxcvt.sim.writer import steady_pull_frames
 
-    n = int(seconds * 100)
-    t = np.arange(n) / 100.0
-    V_th = 2.5 + 0.2 * np.sin(2 * np.pi * t / 17.0)
-    truth = {
-        "time": t,
-        "omega_ice": units.rpm_to_rad_s(1900.0 + 50.0 * np.sin(2 * np.pi * t / 11.0)),
-        "T_pct": 60.0 + 10.0 * np.sin(2 * np.pi * t / 7.0),
-        "T_f_pct": np.full(n, 8.0),
-        "solved": np.ones(n, bool),
-        "omega_pin": V_th / params.driveline.rolling_radius_rear * params.driveline.rear_axle_ratio,
-        "fuel_rate": np.full(n, 1.2e-5),
-        "theta_f": np.full(n, 320.0),
-        "V_th": V_th,
-        "V_grd": 0.9 * V_th,
-        "F_brake": np.zeros(n),
-        "heading": np.zeros(n),
-        "grade": np.zeros(n),
-        "four_wd": np.ones(n, bool),
-        "pto": np.zeros(n, bool),
-    }
-    wft = {k: np.zeros(n) for k in ("F_x_FL", "F_x_FR", "F_x_RL", "F_x_RR")}
-    f = build_frames(truth, wft, params, seed=seed, background=True)
-    return FrameTable(**{**{c: getattr(f, c) for c in f.__dataclass_fields__}, "timestamp": f.timestamp + START})
+    return steady_pull_frames(params, seconds, seed=seed, background=True, start=START)
 
 
 def _table(params: Params) -> tuple[str, Any]:

@@ -62,6 +62,7 @@ __all__ = [
     "build_frames",
     "encode_signals",
     "message_plan",
+    "steady_pull_frames",
     "write_log",
 ]
 
@@ -463,3 +464,36 @@ def wheel_forces(
         "F_x_RL": F_rear * lr + noise[2],
         "F_x_RR": F_rear * (1 - lr) + noise[3],
     }
+
+
+def steady_pull_frames(
+    params: Params, seconds: float, *, seed: int = 5, background: bool = False, start: float = LOG_START
+) -> FrameTable:
+    """The J1939 frames of a steady 4WD drawbar pull at about 1900 rpm, on the log clock from ``start``.
+
+    A synthetic bus for the live path's tests and benchmark: engine speed, torque and wheel speed
+    wave slowly, slip is 10 %, nothing is solved (the values are written as given).
+    """
+    n = int(seconds * 100)
+    t = np.arange(n) / 100.0
+    V_th = 2.5 + 0.2 * np.sin(2 * np.pi * t / 17.0)
+    truth = {
+        "time": t,
+        "omega_ice": units.rpm_to_rad_s(1900.0 + 50.0 * np.sin(2 * np.pi * t / 11.0)),
+        "T_pct": 60.0 + 10.0 * np.sin(2 * np.pi * t / 7.0),
+        "T_f_pct": np.full(n, 8.0),
+        "solved": np.ones(n, bool),
+        "omega_pin": V_th / params.driveline.rolling_radius_rear * params.driveline.rear_axle_ratio,
+        "fuel_rate": np.full(n, 1.2e-5),
+        "theta_f": np.full(n, 320.0),
+        "V_th": V_th,
+        "V_grd": 0.9 * V_th,
+        "F_brake": np.zeros(n),
+        "heading": np.zeros(n),
+        "grade": np.zeros(n),
+        "four_wd": np.ones(n, bool),
+        "pto": np.zeros(n, bool),
+    }
+    wft = {k: np.zeros(n) for k in ("F_x_FL", "F_x_FR", "F_x_RL", "F_x_RR")}
+    f = build_frames(truth, wft, params, seed=seed, background=background)
+    return FrameTable(**{**{c: getattr(f, c) for c in f.__dataclass_fields__}, "timestamp": f.timestamp + start})
