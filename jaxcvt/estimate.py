@@ -32,6 +32,7 @@ from jaxtyping import Array, Bool, Float, Int
 
 from jaxcvt import units
 from jaxcvt.config import Params
+from jaxcvt.prep import EXCLUDE as PREP_EXCLUDE
 
 if TYPE_CHECKING:
     from jaxcvt.tables.store import Tables
@@ -375,13 +376,11 @@ def estimate_samples(
     reference torque, engine stopped, a torque or pinion speed missing) are masked here too,
     with :data:`FLAG_PTO` or :data:`FLAG_MISSING_INPUT`. Returns the frame and a summary of counts.
     """
-    from jaxcvt import prep as _prep
-
     n = len(prep)
     col = lambda name: jnp.asarray(prep[name].to_numpy(dtype=np.float64), dtype=dtype)  # noqa: E731
     prep_flags = prep["flags"].to_numpy().astype(np.int64)
     pto = prep["pto"].to_numpy(dtype=bool)
-    excluded = (prep_flags & int(_prep.EXCLUDE)) != 0
+    excluded = (prep_flags & int(PREP_EXCLUDE)) != 0
     T_ice = col("T_ice")
     T_pin, f_lookup = lookup(table, T_ice, col("omega_ice"), col("omega_pin"))
     four_wd = jnp.asarray(prep["four_wd"].to_numpy(dtype=bool))

@@ -191,6 +191,21 @@ def _channels(prep: Prep, gnss: bool) -> list[_Channel]:
     return chans
 
 
+#: The internal channels :func:`_assemble` combines into the output columns.
+_ASSEMBLED = (
+    "omega_ice",
+    "T_pct",
+    "T_f_pct",
+    "T_ref",
+    "omega_pin",
+    "V_th",
+    "V_grd",
+    "fuel_rate",
+    "theta_f_hr",
+    "theta_f_lo",
+    "transfer_case",
+    "pto_state",
+)
 _FILTERED = ("omega_ice", "T_pct", "T_f_pct", "fuel_rate", "omega_pin", "V_th", "V_grd")
 
 
@@ -1045,23 +1060,7 @@ def preprocess(
 
 def _assemble_empty(params: Params) -> pd.DataFrame:
     e = np.empty(0)
-    ch = {
-        n: e
-        for n in (
-            "omega_ice",
-            "T_pct",
-            "T_f_pct",
-            "T_ref",
-            "omega_pin",
-            "V_th",
-            "V_grd",
-            "fuel_rate",
-            "theta_f_hr",
-            "theta_f_lo",
-            "transfer_case",
-            "pto_state",
-        )
-    }
+    ch = {n: e for n in _ASSEMBLED}
     return _assemble(e, np.empty(0, np.int64), np.empty(0, bool), ch, np.empty(0, np.int64), np.empty(0, bool), params)
 
 
@@ -1105,20 +1104,7 @@ def _offline(
     starts = _segment_starts(k, None)
     seg = np.cumsum(starts) - 1
     ch: dict[str, np.ndarray] = {}
-    for name in (
-        "omega_ice",
-        "T_pct",
-        "T_f_pct",
-        "T_ref",
-        "omega_pin",
-        "V_th",
-        "V_grd",
-        "fuel_rate",
-        "theta_f_hr",
-        "theta_f_lo",
-        "transfer_case",
-        "pto_state",
-    ):
+    for name in _ASSEMBLED:
         if name not in clean:
             ch[name] = np.full(t.shape, np.nan)
             continue

@@ -10,8 +10,6 @@ times and low-passed as the seed filters its transducer signals (4th-order Butte
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,6 +23,7 @@ from scipy import stats
 from jaxcvt.analysis.spectra import SpectrumComparison, compare_spectra
 from jaxcvt.analysis.validation import ErrorStats, error_stats, measured_drawbar_force
 from jaxcvt.errors import JaxcvtError
+from jaxcvt.io import write_text_atomic
 
 __all__ = ["ValidationResult", "lowpass_zero_phase", "read_wft_csv", "validate", "write_report"]
 
@@ -136,13 +135,6 @@ def validate(
     return ValidationResult(errors, spectra, t, F_mod, F_meas, valid, duration_s=float(valid.sum() / fs))
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w", encoding="utf-8") as f:
-        f.write(text)
-    os.replace(tmp, path)
-
-
 def _markdown(result: ValidationResult, title: str) -> str:
     j = result.as_json()
     kn = 1e-3
@@ -186,8 +178,8 @@ def write_report(result: ValidationResult, out_dir: str | Path, title: str = "dr
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written = [out / "report.md", out / "report.json"]
-    _atomic_write_text(written[0], _markdown(result, title))
-    _atomic_write_text(written[1], json.dumps(result.as_json(), indent=2, default=float) + "\n")
+    write_text_atomic(written[0], _markdown(result, title))
+    write_text_atomic(written[1], json.dumps(result.as_json(), indent=2, default=float) + "\n")
 
     kn = 1e-3
     ok = result.compared

@@ -62,10 +62,9 @@ def print_summary(result: Any) -> None:
     if valid.any():
         f = df.loc[valid, "F_d_kN"]
         print(f"  drawbar force: mean {f.mean():.2f} kN, median {f.median():.2f} kN, max {f.max():.2f} kN")
-        sfc = df.loc[valid, "sfc"]
-        sfc = sfc[sfc.between(0, 5000)]
+        sfc = df.loc[valid, "sfc"].dropna()  # NaN where the drawbar power is not positive
         if len(sfc):
-            print(f"  SFC (vehicle, drawbar): median {sfc.median():.0f} g/kWh")
+            print(f"  SFC (vehicle, drawbar): median {sfc.median():.0f} g/kWh over {len(sfc)} samples")
     for name, count in est["flag_counts"].items():
         print(f"  {count:>9d} samples: {name}")
 

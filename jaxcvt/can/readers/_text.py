@@ -11,13 +11,16 @@ path). Anything else (exponents, more digits) falls back to ``float()`` for just
 from __future__ import annotations
 
 import zlib
-from collections.abc import Iterator
-from typing import BinaryIO
+from collections.abc import Callable, Iterator
+from typing import TYPE_CHECKING, BinaryIO
 
 import numpy as np
 from jaxtyping import Bool, Float64, Int64, UInt8, UInt64
 
 from ._base import ReadContext, stream_damage
+
+if TYPE_CHECKING:
+    from jaxcvt.can.frames import FrameTable
 
 __all__ = [
     "HEX_LUT",
@@ -429,3 +432,31 @@ def split_fields(
     last = np.minimum(count, max_fields) - 1
     fe[np.arange(n), last] = ends
     return fs, fe, count
+
+
+def merge_slow_lines(
+    buf: UInt8[np.ndarray, " nbytes"],
+    starts: Int64[np.ndarray, " n"],
+    line_no: Int64[np.ndarray, " n"],
+    rest: Bool[np.ndarray, " n"],
+    table: FrameTable,
+    locs: Int64[np.ndarray, " m"],
+    parse_rest: Callable[[np.ndarray, np.ndarray], tuple[FrameTable, np.ndarray]],
+) -> tuple[FrameTable, Int64[np.ndarray, " k"]]:
+    """Parse the lines a fast path did not handle (``rest``) with ``parse_rest`` and merge by line number.
+
+    ``parse_rest(sub_buffer, line_numbers)`` gets the unhandled lines as a buffer of their own;
+    the frames of both paths come back in file order.
+    """
+    from jaxcvt.can.frames import FrameTable
+
+    if not rest.any():
+        return table, locs
+    line_bytes = np.diff(np.append(starts, buf.size))
+    t2, l2 = parse_rest(buf[np.repeat(rest, line_bytes)], line_no[rest])
+    if not len(table):
+        return t2, l2
+    both = FrameTable.concat([table, t2])
+    locs_all = np.concatenate([locs, l2])
+    order = np.argsort(locs_all, kind="stable")
+    return both.take(order), locs_all[order]

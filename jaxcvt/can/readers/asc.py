@@ -31,7 +31,16 @@ from jaxtyping import Int64
 
 from ..frames import FrameTable
 from ._base import ReadContext
-from ._text import HEX_LUT, gather, iter_text_blocks, line_bounds, parse_decimal, parse_hex, tokenize
+from ._text import (
+    HEX_LUT,
+    gather,
+    iter_text_blocks,
+    line_bounds,
+    merge_slow_lines,
+    parse_decimal,
+    parse_hex,
+    tokenize,
+)
 
 __all__ = ["read_chunks"]
 
@@ -377,18 +386,9 @@ def _parse_lines(
         table, locs, handled = _parse_fast(buf, starts, ends, line_no)
     else:
         table, locs, handled = FrameTable.empty(), np.zeros(0, np.int64), np.zeros(starts.size, bool)
-    rest = ~handled
-    if not rest.any():
-        return table, locs
-    line_bytes = np.diff(np.append(starts, buf.size))
-    sub = buf[np.repeat(rest, line_bytes)]
-    t2, l2 = _parse_block(sub, line_no[rest], hdr, ctx)
-    if not len(table):
-        return t2, l2
-    both = FrameTable.concat([table, t2])
-    locs_all = np.concatenate([locs, l2])
-    order = np.argsort(locs_all, kind="stable")
-    return both.take(order), locs_all[order]
+    return merge_slow_lines(
+        buf, starts, line_no, ~handled, table, locs, lambda sub, nos: _parse_block(sub, nos, hdr, ctx)
+    )
 
 
 def read_chunks(stream: BinaryIO, ctx: ReadContext) -> Iterator[tuple[FrameTable, Int64[np.ndarray, " n"]]]:

@@ -34,6 +34,7 @@ from ._text import (
     gather,
     iter_text_blocks,
     line_bounds,
+    merge_slow_lines,
     parse_decimal,
     parse_hex,
     parse_hex_bytes,
@@ -383,19 +384,9 @@ def _parse_lines(
     line_no = first_line + np.arange(starts.size, dtype=np.int64)
     table, locs, handled = _parse_fast(buf, starts, ends, line_no, ctx, chans)
     blank = ends == starts
-    rest = ~handled & ~blank
-    if not rest.any():
-        return table, locs
-    # the other lines, as a buffer of their own
-    line_bytes = np.diff(np.append(starts, buf.size))
-    sub = buf[np.repeat(rest, line_bytes)]
-    t2, l2 = _parse_block(sub, line_no[rest], ctx, chans)
-    if not len(table):
-        return t2, l2
-    both = FrameTable.concat([table, t2])
-    locs_all = np.concatenate([locs, l2])
-    order = np.argsort(locs_all, kind="stable")
-    return both.take(order), locs_all[order]
+    return merge_slow_lines(
+        buf, starts, line_no, ~handled & ~blank, table, locs, lambda sub, nos: _parse_block(sub, nos, ctx, chans)
+    )
 
 
 def read_chunks(stream: BinaryIO, ctx: ReadContext) -> Iterator[tuple[FrameTable, Int64[np.ndarray, " n"]]]:
