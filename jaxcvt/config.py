@@ -46,6 +46,7 @@ __all__ = [
     "Grid",
     "Hydrostatic",
     "Limits",
+    "LossScale",
     "Machine",
     "Maps",
     "ModeRules",
@@ -143,6 +144,25 @@ class UnitLosses:
 
 
 @dataclass(frozen=True, kw_only=True)
+class LossScale:
+    """Calibration exponents on the nets' efficiencies: ``eta = eta_net ** k`` (docs/calibrate.md).
+
+    1 is the nets as trained; above 1 the unit loses more (``eta ** 1.6`` of a leakier pump), below
+    1 less. They shape the tables like every hydrostatic key and exist so that a machine can be
+    fitted to an instrumented session (``jaxcvt calibrate``).
+    """
+
+    vol_u1: float = param(default=1.0, lo=0.3, hi=3.0, doc="exponent on U1's volumetric efficiency (leakage)")
+    mec_u1: float = param(default=1.0, lo=0.3, hi=3.0, doc="exponent on U1's hydromechanical efficiency")
+    vol_u2: float = param(default=1.0, lo=0.3, hi=3.0, doc="exponent on U2's volumetric efficiency (leakage)")
+    mec_u2: float = param(default=1.0, lo=0.3, hi=3.0, doc="exponent on U2's hydromechanical efficiency")
+
+    def as_tuple(self) -> tuple[float, float, float, float]:
+        """In the order of the nets (vol_u1, mec_u1, vol_u2, mec_u2)."""
+        return (self.vol_u1, self.mec_u1, self.vol_u2, self.mec_u2)
+
+
+@dataclass(frozen=True, kw_only=True)
 class Hydrostatic:
     """The hydrostatic unit pair U1 (variable) and U2 (fixed), their limits and map domains."""
 
@@ -160,6 +180,7 @@ class Hydrostatic:
     n_map: int = param(default=100, lo=4, hi=1000, doc="points per map axis")
     u1_losses: UnitLosses = param(doc="loss-model coefficients of U1 (pump side)")
     u2_losses: UnitLosses = param(doc="loss-model coefficients of U2 (motor side)")
+    loss_scale: LossScale = param(default_factory=LossScale, doc="calibration exponents on the nets' outputs")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -514,8 +535,13 @@ class Params:
     )
 
     def tables_digest(self, extra: bytes = b"") -> str:
-        """SHA-256 of the table-shaping sections (canonical JSON) and ``extra`` (the nets' weights)."""
-        shaping = {name: self.raw.get(name) for name in self.TABLE_SECTIONS}
+        """SHA-256 of the table-shaping sections and ``extra`` (the nets' weights).
+
+        The sections are hashed as resolved (SI values, every default filled in, canonical JSON), not
+        as written: a file that leaves a defaulted key or section out and one that writes its default
+        give the same hash, and so the same table.
+        """
+        shaping = {name: dataclasses.asdict(getattr(self, name)) for name in self.TABLE_SECTIONS}
         h = hashlib.sha256(json.dumps(shaping, sort_keys=True, default=str).encode())
         h.update(extra)
         return h.hexdigest()

@@ -45,6 +45,7 @@ __all__ = [
     "Model",
     "PointState",
     "make_model",
+    "scale_efficiency",
     "solve_point",
     "unit_nets",
 ]
@@ -79,6 +80,7 @@ class Model(NamedTuple):
     stage_forward: Float[Array, " K"]  # sign of the loss-free pinion speed inside the stage
     stage_den_side: Float[Array, " K"]  # sign of the statics denominator just inside the sweep
     nets: HydroNets
+    loss_scale: Float[Array, " 4"]  # [hydrostatic.loss_scale] exponents, in the nets' order
 
     @property
     def n_stages(self) -> int:
@@ -189,7 +191,16 @@ def make_model(
         stage_forward=a(forward),
         stage_den_side=a(side),
         nets=the_nets,
+        loss_scale=a((1.0,) * 4 if lossless else hy.loss_scale.as_tuple()),
     )
+
+
+def scale_efficiency(eta: Float[ArrayLike, "*b"], k: Float[ArrayLike, "*b"]) -> Float[Array, "*b"]:
+    """``eta ** k`` of ``[hydrostatic.loss_scale]`` (docs/calibrate.md), written ``eta * eta**(k-1)`` through
+    ``exp``/``log`` so that ``k = 1`` returns ``eta`` bit for bit (tables at the defaults do not move) and
+    the derivative in ``k`` is ``eta**k log(eta)`` there too."""
+    eta = jnp.asarray(eta)
+    return eta * jnp.exp((jnp.asarray(k, eta.dtype) - 1.0) * jnp.log(eta))
 
 
 # --------------------------------------------------------------------------- one point
@@ -414,12 +425,16 @@ def solve_point(
     modes = _modes_from(lossfree, omega_ice, model.stage_is_carrier[stage])
     sol0 = _solve_fixed(model, stage, T_ice, omega_ice, lam, eta_one, modes, model.eta_OG, model.eta_gw)
     cap = model.max_iter if max_iter is None else jnp.asarray(max_iter, jnp.int32)
+    # the nets' output ranges, scaled like their outputs (eta**k is increasing in eta)
+    eta_lo = four(scale_efficiency(n.y_min, model.loss_scale[j]) for j, n in enumerate(model.nets))
+    eta_hi = four(scale_efficiency(n.y_max, model.loss_scale[j]) for j, n in enumerate(model.nets))
 
     def cond(c: _Carry) -> Bool[Array, ""]:
         return (~c.done) & (c.i < cap)
 
     def body(c: _Carry) -> _Carry:
-        eta_net, clamped = _eval_nets(model.nets, c.sol.p, lam, c.sol.omega_u1, c.sol.omega_u2)
+        eta_raw, clamped = _eval_nets(model.nets, c.sol.p, lam, c.sol.omega_u1, c.sol.omega_u2)
+        eta_net = four(scale_efficiency(e, model.loss_scale[j]) for j, e in enumerate(eta_raw))
         resid = four(e_n - e_o for e_n, e_o in zip(eta_net, c.eta, strict=True))
         # Aitken dynamic relaxation: omega_k = -omega_{k-1} * r_{k-1}.(r_k - r_{k-1}) / |r_k - r_{k-1}|^2
         d_r = tuple(r - r_old for r, r_old in zip(resid, c.resid, strict=True))
@@ -428,8 +443,7 @@ def solve_point(
         aitken = -c.relax * num / jnp.where(den == 0.0, 1.0, den)
         relax = jnp.where((c.i == 0) | (den == 0.0), c.relax, jnp.clip(aitken, RELAX_MIN, RELAX_MAX))
         eta = four(
-            jnp.clip(e_o + relax * r, net.y_min, net.y_max)
-            for e_o, r, net in zip(c.eta, resid, model.nets, strict=True)
+            jnp.clip(e_o + relax * r, lo, hi) for e_o, r, lo, hi in zip(c.eta, resid, eta_lo, eta_hi, strict=True)
         )
         sol = _solve_fixed(model, stage, T_ice, omega_ice, lam, eta, modes, model.eta_OG, model.eta_gw)
         change = (
