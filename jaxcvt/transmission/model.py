@@ -455,7 +455,8 @@ def solve_point(
         settled = jnp.asarray(True)
         for new, old in zip(eta, c.eta, strict=True):
             change = change + _rel(new, old, FLOORS["eta"])
-            settled = settled & (jnp.abs(new - old) <= ULP_RULE * jnp.spacing(new))
+            # spacing (nextafter) has no derivative; the test only decides when to stop
+            settled = settled & (jnp.abs(new - old) <= ULP_RULE * jnp.spacing(jax.lax.stop_gradient(new)))
         done = (change < model.toll) | settled
         return _Carry(c.i + 1, done, eta, resid, relax, clamped, sol)
 
