@@ -22,6 +22,7 @@ vmap them over arrays.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any, NamedTuple, TypeVar
 
 import jax
@@ -33,6 +34,7 @@ from jaxtyping import Array, ArrayLike, Bool, Float, Int
 from jaxcvt import units
 from jaxcvt.config import Params
 from jaxcvt.prep import EXCLUDE as PREP_EXCLUDE
+from jaxcvt.prep.columns import Columns
 from jaxcvt.transmission import flags
 
 # Every flag bit is defined once, in jaxcvt.transmission.flags (table bits 1..2048, the estimate's
@@ -54,6 +56,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "DRAWBAR_UNITS",
+    "ESTIMATE_COLUMNS",
     "ESTIMATE_FLAG_NAMES",
     "FLAG_LOW_SPEED",
     "FLAG_MISSING_INPUT",
@@ -66,11 +69,15 @@ __all__ = [
     "INVALID_FLAGS",
     "MASKING_TABLE_BITS",
     "DrawbarConstants",
+    "EstimateTally",
     "InverseTable",
     "brixius_traction_efficiency",
     "constants_from_params",
     "drawbar",
     "drawbar_point",
+    "empty_estimate",
+    "engine_sfc_g_per_kWh",
+    "estimate_columns",
     "estimate_samples",
     "fuel_density",
     "inverse_from_tables",
@@ -341,6 +348,7 @@ DRAWBAR_UNITS: dict[str, str] = {
     "omega_ice": "rad/s",
     "P_drawbar": "W",
     "sfc": "g/kWh",
+    "sfc_engine": "g/kWh",
     "four_wd": "bool",
     "pto": "bool",
     "valid": "bool",
@@ -387,64 +395,168 @@ def inverse_from_tables(tables: Tables, dtype: jnp.dtype = jnp.float32) -> Inver
     )
 
 
-def estimate_samples(
-    prep: pd.DataFrame, table: InverseTable, consts: DrawbarConstants, *, dtype: jnp.dtype = jnp.float32
-) -> tuple[pd.DataFrame, dict[str, Any]]:
-    """Drawbar force, slip and SFC for every preprocessed sample (columns of :data:`DRAWBAR_UNITS`).
+#: Output columns of :func:`estimate_columns`, in order.
+ESTIMATE_COLUMNS: tuple[str, ...] = tuple(DRAWBAR_UNITS)
 
-    Samples the preprocessing cannot vouch for (:data:`jaxcvt.prep.EXCLUDE` bits: PTO active, no
-    reference torque, engine stopped, a torque or pinion speed missing) are masked here too,
-    with :data:`FLAG_PTO` or :data:`FLAG_MISSING_INPUT`. Returns the frame and a summary of counts.
-    """
-    n = len(prep)
-    col = lambda name: jnp.asarray(prep[name].to_numpy(dtype=np.float64), dtype=dtype)  # noqa: E731
-    prep_flags = prep["flags"].to_numpy().astype(np.int64)
-    pto = prep["pto"].to_numpy(dtype=bool)
-    excluded = (prep_flags & int(PREP_EXCLUDE)) != 0
-    T_ice = col("T_ice")
-    T_pin, f_lookup = lookup(table, T_ice, col("omega_ice"), col("omega_pin"))
-    four_wd = jnp.asarray(prep["four_wd"].to_numpy(dtype=bool))
-    F_d, slip, sfc, f_eq = drawbar(
-        consts, T_pin, col("omega_pin"), col("V_th"), col("V_grd"), four_wd, col("fuel_rate"), col("theta_f")
+
+@jax.jit
+def _estimate_arrays(
+    table: InverseTable,
+    c: DrawbarConstants,
+    T_ice: Float[Array, " n"],
+    omega_ice: Float[Array, " n"],
+    omega_pin: Float[Array, " n"],
+    V_th: Float[Array, " n"],
+    V_grd: Float[Array, " n"],
+    four_wd: Bool[Array, " n"],
+    fuel_rate: Float[Array, " n"],
+    theta_f: Float[Array, " n"],
+) -> tuple[Float[Array, " n"], Float[Array, " n"], Float[Array, " n"], Float[Array, " n"], Int[Array, " n"]]:
+    """:func:`lookup` then :func:`drawbar` in one compiled call (one dispatch per chunk, not two)."""
+    T_pin, f_lookup = jax.vmap(lookup_point, in_axes=(None, 0, 0, 0))(table, T_ice, omega_ice, omega_pin)
+    F_d, slip, sfc, f_eq = jax.vmap(drawbar_point, in_axes=(None, 0, 0, 0, 0, 0, 0, 0))(
+        c, T_pin, omega_pin, V_th, V_grd, four_wd, fuel_rate, theta_f
     )
-    flags = np.asarray(f_lookup | f_eq).astype(np.int64)
+    return T_pin, F_d, slip, sfc, f_lookup | f_eq
+
+
+def engine_sfc_g_per_kWh(
+    fuel_rate: Float[np.ndarray, " n"],
+    theta_f: Float[np.ndarray, " n"],
+    T_ice: Float[np.ndarray, " n"],
+    omega_ice: Float[np.ndarray, " n"],
+    density: Float[np.ndarray, " 4"],
+) -> Float[np.ndarray, " n"]:
+    """Engine SFC: fuel mass per unit of the power entering the transmission (Eq. 4 torque), g/kWh.
+
+    ``fuel_rate * rho_f(theta_f) / (T_ice * omega_ice)`` with Eq. (16) for the density; NaN where
+    that power is not positive or an input is missing. Not masked by the drawbar flags: it needs
+    no table and no ground speed (docs/estimate.md).
+    """
+    rho = fuel_density(np.asarray(theta_f, np.float64), np.asarray(density, np.float64))
+    P_ice = np.asarray(T_ice, np.float64) * np.asarray(omega_ice, np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sfc = np.asarray(fuel_rate, np.float64) * rho / P_ice * 3.6e9
+    return np.where(P_ice > 0, sfc, np.nan)
+
+
+def estimate_columns(
+    prep: Mapping[str, np.ndarray], table: InverseTable, consts: DrawbarConstants, *, dtype: jnp.dtype = jnp.float32
+) -> Columns:
+    """Drawbar force, slip and SFC of preprocessed rows given as arrays (:data:`ESTIMATE_COLUMNS`).
+
+    The per-chunk path of every front end: arrays in, arrays out, no pandas. Samples the
+    preprocessing cannot vouch for (:data:`jaxcvt.prep.EXCLUDE` bits: PTO active, no reference
+    torque, engine stopped, a torque or pinion speed missing) are masked here too, with
+    :data:`FLAG_PTO` or :data:`FLAG_MISSING_INPUT`.
+    """
+    f64 = lambda name: np.asarray(prep[name], dtype=np.float64)  # noqa: E731
+    col = lambda name: jnp.asarray(f64(name), dtype=dtype)  # noqa: E731
+    prep_flags = np.asarray(prep["flags"]).astype(np.int64)
+    pto = np.asarray(prep["pto"], dtype=bool)
+    four_wd_np = np.asarray(prep["four_wd"], dtype=bool)
+    excluded = (prep_flags & int(PREP_EXCLUDE)) != 0
+    T_pin, F_d_j, slip, sfc, f_est = jax.device_get(
+        _estimate_arrays(
+            table,
+            consts,
+            col("T_ice"),
+            col("omega_ice"),
+            col("omega_pin"),
+            col("V_th"),
+            col("V_grd"),
+            jnp.asarray(four_wd_np),
+            col("fuel_rate"),
+            col("theta_f"),
+        )
+    )
+    flags = np.asarray(f_est).astype(np.int64)
     flags |= np.where(pto, FLAG_PTO, 0)
     flags |= np.where(excluded & ~pto, FLAG_MISSING_INPUT, 0)
     valid = (flags & INVALID_FLAGS) == 0
-    F_d = np.where(valid, np.asarray(F_d, dtype=np.float64), np.nan)
+    F_d = np.where(valid, np.asarray(F_d_j, dtype=np.float64), np.nan)
     T_pin_out = np.where(valid, np.asarray(T_pin, dtype=np.float64), np.nan)
-    V_grd = prep["V_grd"].to_numpy(dtype=np.float64)
-    sfc_out = np.where(valid, np.asarray(sfc_g_per_kWh(sfc), dtype=np.float64), np.nan)
-    out = pd.DataFrame(
-        {
-            "time": prep["time"].to_numpy(dtype=np.float64),
-            "F_d": F_d,
-            "F_d_kN": F_d / 1e3,
-            "V_grd": V_grd,
-            "V_grd_kmh": units.m_s_to_kmh(V_grd),
-            "V_th": prep["V_th"].to_numpy(dtype=np.float64),
-            "slip": np.asarray(slip, dtype=np.float64),
-            "T_pin": T_pin_out,
-            "omega_pin": prep["omega_pin"].to_numpy(dtype=np.float64),
-            "T_ice": prep["T_ice"].to_numpy(dtype=np.float64),
-            "omega_ice": prep["omega_ice"].to_numpy(dtype=np.float64),
-            "P_drawbar": F_d * V_grd,
-            "sfc": sfc_out,
-            "four_wd": prep["four_wd"].to_numpy(dtype=bool),
-            "pto": pto,
-            "valid": valid,
-            "flags": flags,
-            "prep_flags": prep_flags,
-            "segment": prep["segment"].to_numpy(),
-        }
-    )
-    moving = V_grd >= float(consts.V_grd_min)
-    counts = {name: int(((flags & bit) != 0).sum()) for bit, name in ESTIMATE_FLAG_NAMES.items()}
-    summary = {
-        "samples": n,
-        "valid": int(valid.sum()),
-        "moving": int(moving.sum()),
-        "valid_share_of_moving": float(valid[moving].mean()) if moving.any() else float("nan"),
-        "flag_counts": {k: v for k, v in counts.items() if v},
+    V_grd = f64("V_grd")
+    sfc_kg_J = np.asarray(sfc)
+    # kg/J -> g/kWh in the estimate's own precision, as sfc_g_per_kWh does on the device
+    sfc_out = np.where(valid, (sfc_kg_J * np.asarray(3.6e9, dtype=sfc_kg_J.dtype)).astype(np.float64), np.nan)
+    T_ice, omega_ice, fuel, theta = f64("T_ice"), f64("omega_ice"), f64("fuel_rate"), f64("theta_f")
+    return {
+        "time": f64("time"),
+        "F_d": F_d,
+        "F_d_kN": F_d / 1e3,
+        "V_grd": V_grd,
+        "V_grd_kmh": units.m_s_to_kmh(V_grd),
+        "V_th": f64("V_th"),
+        "slip": np.asarray(slip, dtype=np.float64),
+        "T_pin": T_pin_out,
+        "omega_pin": f64("omega_pin"),
+        "T_ice": T_ice,
+        "omega_ice": omega_ice,
+        "P_drawbar": F_d * V_grd,
+        "sfc": sfc_out,
+        "sfc_engine": engine_sfc_g_per_kWh(fuel, theta, T_ice, omega_ice, np.asarray(consts.density)),
+        "four_wd": four_wd_np,
+        "pto": pto,
+        "valid": valid,
+        "flags": flags,
+        "prep_flags": prep_flags,
+        "segment": np.asarray(prep["segment"]),
     }
-    return out, summary
+
+
+def empty_estimate() -> Columns:
+    """No rows, every column of :data:`ESTIMATE_COLUMNS` with its dtype."""
+    kinds = {
+        "four_wd": bool,
+        "pto": bool,
+        "valid": bool,
+        "flags": np.int64,
+        "prep_flags": np.int64,
+        "segment": np.int64,
+    }
+    return {c: np.zeros(0, dtype=kinds.get(c, np.float64)) for c in ESTIMATE_COLUMNS}
+
+
+class EstimateTally:
+    """The estimate summary counts, added up chunk by chunk (a stream's summary equals the whole log's)."""
+
+    def __init__(self, V_grd_min: float) -> None:
+        self.V_grd_min = float(V_grd_min)
+        self.samples = 0
+        self.valid = 0
+        self.moving = 0
+        self.valid_moving = 0
+        self.flag_counts: dict[str, int] = dict.fromkeys(ESTIMATE_FLAG_NAMES.values(), 0)
+
+    def add(self, out: Mapping[str, np.ndarray]) -> None:
+        """Count the rows of one chunk of :func:`estimate_columns` output."""
+        flags = np.asarray(out["flags"]).astype(np.int64)
+        valid = np.asarray(out["valid"], dtype=bool)
+        moving = np.asarray(out["V_grd"], dtype=np.float64) >= self.V_grd_min
+        self.samples += int(flags.size)
+        self.valid += int(np.count_nonzero(valid))
+        self.moving += int(np.count_nonzero(moving))
+        self.valid_moving += int(np.count_nonzero(valid & moving))
+        for bit, name in ESTIMATE_FLAG_NAMES.items():
+            self.flag_counts[name] += int(np.count_nonzero(flags & bit))
+
+    def summary(self) -> dict[str, Any]:
+        """``samples``, ``valid``, ``moving``, ``valid_share_of_moving``, ``flag_counts`` (non-zero only)."""
+        return {
+            "samples": self.samples,
+            "valid": self.valid,
+            "moving": self.moving,
+            "valid_share_of_moving": self.valid_moving / self.moving if self.moving else float("nan"),
+            "flag_counts": {k: v for k, v in self.flag_counts.items() if v},
+        }
+
+
+def estimate_samples(
+    prep: pd.DataFrame, table: InverseTable, consts: DrawbarConstants, *, dtype: jnp.dtype = jnp.float32
+) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """:func:`estimate_columns` of a preprocessed frame, as a frame (columns :data:`DRAWBAR_UNITS`) and a summary."""
+    out = estimate_columns({str(c): prep[c].to_numpy() for c in prep.columns}, table, consts, dtype=dtype)
+    tally = EstimateTally(float(consts.V_grd_min))
+    tally.add(out)
+    return pd.DataFrame(out, columns=list(ESTIMATE_COLUMNS)), tally.summary()

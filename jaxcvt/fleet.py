@@ -5,8 +5,9 @@ folder, or a machines CSV), and for each file, on a Dask worker process:
 
 1. hashes it (SHA-256); when ``out`` already holds this file's outputs for the same content
    and the same parameter file, it is skipped (a killed run started again resumes);
-2. reads it in chunks, decodes, preprocesses and estimates (:mod:`jaxcvt.pipeline`'s steps,
-   the estimate in chunks of :data:`ESTIMATE_CHUNK` samples), classifies the operating mode
+2. reads it in chunks and decodes, preprocesses and estimates it through the one
+   :class:`jaxcvt.pipeline.Pipeline` (the estimate in chunks of
+   :data:`jaxcvt.pipeline.ESTIMATE_CHUNK` samples), classifies the operating mode
    (:mod:`jaxcvt.analysis.modes`);
 3. writes the samples as Parquet under ``samples/machine=<id>/date=<YYYY-MM-DD>/`` and its
    integer partial aggregate (:mod:`jaxcvt.analysis.maps`) under ``partials/<id>/``, then a
@@ -48,7 +49,6 @@ import numpy as np
 from jaxcvt.errors import ConfigError, JaxcvtError
 
 __all__ = [
-    "ESTIMATE_CHUNK",
     "MANIFEST_COLUMNS",
     "FileTask",
     "FleetResult",
@@ -71,8 +71,6 @@ MANIFEST_COLUMNS = (
     "duration_s",
     "notes",
 )
-#: Samples per estimate call: bounds the JAX working set independently of the log's length.
-ESTIMATE_CHUNK = 1 << 19
 #: Log suffixes picked up from a directory (each also ``.gz``).
 LOG_SUFFIXES = (".blf", ".asc", ".trc", ".log", ".candump", ".csv", ".mf4", ".parquet")
 _SAFE = re.compile(r"[^A-Za-z0-9._-]+")
@@ -195,17 +193,15 @@ def discover_logs(
 _STATE: dict[tuple[str, str], Any] = {}
 
 
-def _worker_state(params_path: str, tables_path: str) -> tuple[Any, Any, Any]:
-    """Parameters, inverse table and drawbar constants, loaded once per worker process."""
+def _worker_state(params_path: str, tables_path: str) -> tuple[Any, Any]:
+    """Parameters and the :class:`~jaxcvt.pipeline.Pipeline`, loaded once per worker process."""
     key = (params_path, tables_path)
     if key not in _STATE:
         from jaxcvt.config import load_params
-        from jaxcvt.estimate import constants_from_params
-        from jaxcvt.pipeline import estimation_table
+        from jaxcvt.pipeline import Pipeline
 
         params = load_params(params_path)
-        table = estimation_table(tables_path, params)
-        _STATE[key] = (params, table, constants_from_params(params))
+        _STATE[key] = (params, Pipeline.load(params, tables_path, progress=False))
     return _STATE[key]
 
 
@@ -263,7 +259,7 @@ def process_file(task: FileTask) -> dict[str, Any]:
         return {**_row(task, "", "failed", f"{path}: cannot read the file ({exc})"), "reused": False, "seconds": 0.0}
     npz, sidecar = _outputs(task, sha)
     try:
-        params, table, consts = _worker_state(task.params_path, task.tables_path)
+        params, pipeline = _worker_state(task.params_path, task.tables_path)
     except JaxcvtError as exc:  # a broken parameter file or table is this machine's problem, not a crash
         return {**_row(task, sha, "failed", str(exc)), "reused": False, "seconds": time.perf_counter() - t0}
     if sidecar.is_file() and npz.is_file():
@@ -283,7 +279,7 @@ def process_file(task: FileTask) -> dict[str, Any]:
             pass  # unreadable sidecar: map the file again
     stages: dict[str, float] = {}
     try:
-        row, files = _map_file(task, sha, params, table, consts, npz, stages)
+        row, files = _map_file(task, sha, params, pipeline, npz, stages)
     except JaxcvtError as exc:
         row, files = _row(task, sha, "failed", str(exc)), []
     except MemoryError:
@@ -321,21 +317,20 @@ def _peak_rss_mb() -> float:
 
 
 def _map_file(
-    task: FileTask, sha: str, params: Any, table: Any, consts: Any, npz: Path, stages: dict[str, float]
+    task: FileTask, sha: str, params: Any, pipeline: Any, npz: Path, stages: dict[str, float]
 ) -> tuple[dict[str, Any], list[str]]:
     """Map one log; ``stages`` gets the CPU seconds of read+decode, prep, estimate, modes+aggregate, write."""
     import pandas as pd
 
-    from jaxcvt import estimate as est
     from jaxcvt.analysis.maps import aggregate_samples, map_edges
     from jaxcvt.analysis.modes import MODE_NAMES, classify, mode_inputs
     from jaxcvt.can.decode import Decoder
     from jaxcvt.can.readers import ReadReport, iter_log
     from jaxcvt.errors import LogFormatError
+    from jaxcvt.estimate import DRAWBAR_UNITS, ESTIMATE_COLUMNS
     from jaxcvt.exports import is_table, read_table
     from jaxcvt.io import write_parquet_atomic
-    from jaxcvt.pipeline import machine_fit
-    from jaxcvt.prep import preprocess
+    from jaxcvt.prep.columns import n_rows
 
     path = Path(task.path)
     stages["_start"] = time.process_time()
@@ -367,57 +362,31 @@ def _map_file(
 
     clock = time.process_time()
     stages["read_decode"] = clock - stages.setdefault("_start", clock)
-    prep_df, prep_rep = preprocess(decoded, params, four_wd=task.four_wd, pto=task.pto)
-    stages["prep"], clock = time.process_time() - clock, time.process_time()
-    n = len(prep_df)
+    out, prep_rep, summary = pipeline.run(decoded, four_wd=task.four_wd, pto=task.pto, stages=stages)
+    n = n_rows(out)
     if n == 0:
         raise LogFormatError(f"{path}: no samples after preprocessing (no engine speed in any segment)")
-    parts = [
-        est.estimate_samples(prep_df.iloc[i : i + ESTIMATE_CHUNK], table, consts)[0]
-        for i in range(0, n, ESTIMATE_CHUNK)
-    ]
-    df = pd.concat(parts, ignore_index=True) if len(parts) > 1 else parts[0]
-    valid = df["valid"].to_numpy(bool)
+    valid = out["valid"]
     if not valid.any() and prep_rep.missing:
         raise LogFormatError(f"{path}: no valid drawbar sample; missing signals: {'; '.join(prep_rep.missing)}")
     if prep_rep.missing:
         notes.append("missing: " + "; ".join(prep_rep.missing))
-    fit = machine_fit(df, {"warnings": list(prep_rep.warnings)}, params)
-    notes.extend(fit["warnings"])
-
-    # engine SFC: fuel mass per unit of the power entering the transmission (Eq. 4 torque), g/kWh
-    fuel = prep_df["fuel_rate"].to_numpy(np.float64)
-    theta = prep_df["theta_f"].to_numpy(np.float64)
-    rho = est.fuel_density(theta, np.asarray(consts.density, np.float64))
-    P_ice = prep_df["T_ice"].to_numpy(np.float64) * prep_df["omega_ice"].to_numpy(np.float64)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        sfc_engine = np.where(P_ice > 0, np.asarray(est.sfc_g_per_kWh(fuel * rho / P_ice)), np.nan)
-
-    stages["estimate"], clock = time.process_time() - clock, time.process_time()
-    t = df["time"].to_numpy(np.float64)
-    inputs = mode_inputs(
-        decoded, params, time=t, V=df["V_grd"].to_numpy(np.float64), F_d=df["F_d"].to_numpy(np.float64)
-    )
+    notes.extend(summary["warnings"])
+    clock = time.process_time()
+    t = out["time"]
+    inputs = mode_inputs(decoded, params, time=t, V=out["V_grd"], F_d=out["F_d"])
     mode, mode_rep = classify(inputs, params.maps.modes)
     if not mode_rep.heading_available:
         notes.append("no heading (SPN 165 or GNSS)")
-    df["mode"] = mode
-    df["sfc_engine"] = sfc_engine
+    df = pd.DataFrame({**out, "mode": mode}, columns=[*ESTIMATE_COLUMNS, "mode"])
 
     edges = map_edges(params.maps)
     agg = aggregate_samples(
-        df["F_d"].to_numpy(np.float64),
-        df["V_grd"].to_numpy(np.float64),
-        df["sfc"].to_numpy(np.float64),
-        sfc_engine,
-        valid,
-        mode,
-        edges,
-        1.0 / params.prep.fs,
+        out["F_d"], out["V_grd"], out["sfc"], out["sfc_engine"], valid, mode, edges, 1.0 / params.prep.fs
     )
 
     stages["modes_aggregate"], clock = time.process_time() - clock, time.process_time()
-    column_units = {**est.DRAWBAR_UNITS, "mode": "index into " + ",".join(MODE_NAMES), "sfc_engine": "g/kWh"}
+    column_units = {**DRAWBAR_UNITS, "mode": "index into " + ",".join(MODE_NAMES)}
     meta = {
         "log": str(path),
         "sha256": sha,

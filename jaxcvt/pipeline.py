@@ -1,15 +1,27 @@
 """CAN log to drawbar force: decode, preprocess, look up, estimate (seed sections 2.1.2-2.1.4).
 
-The one path every front end uses (``jaxcvt drawbar``, ``jaxcvt validate``, the fleet batch,
-the live estimator's offline twin), so they cannot drift apart.
+The one path every front end uses (``jaxcvt drawbar``, ``jaxcvt validate``, the fleet worker,
+``jaxcvt live``), so they cannot drift apart. :class:`Pipeline` holds what a run needs once
+(parameters, the inverse table, the Eq. (5)-(7), (15)-(16) constants) and offers two ways in:
+
+* :meth:`Pipeline.run` / :meth:`Pipeline.run_log`: a whole decoded log (or a log file) to a
+  :class:`DrawbarResult`;
+* :meth:`Pipeline.stream`: the chunk interface, a :class:`PipelineStream` (push a chunk of decoded
+  signals, pull estimated rows; the preprocessor's state is carried inside). The live estimator
+  streams through it with the causal preprocessor, the streamed ``jaxcvt drawbar`` with the
+  zero-phase :class:`~jaxcvt.prep.streaming.StreamingPreprocessor`.
+
+Both work on arrays (:data:`jaxcvt.prep.Columns`) per chunk; DataFrames are made at the edges.
 """
 
 from __future__ import annotations
 
 import os
+import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import jax.numpy as jnp
 import numpy as np
@@ -18,28 +30,70 @@ import pandas as pd
 from jaxcvt import units
 from jaxcvt.config import Params
 from jaxcvt.estimate import (
+    ESTIMATE_COLUMNS,
     FLAG_OUT_OF_TABLE,
     FLAG_UNREACHABLE,
+    DrawbarConstants,
+    EstimateTally,
     InverseTable,
     constants_from_params,
-    estimate_samples,
+    empty_estimate,
+    estimate_columns,
     inverse_from_tables,
 )
+from jaxcvt.prep import PrepReport
+from jaxcvt.prep.columns import Columns, concat_columns, n_rows, take_rows
 from jaxcvt.transmission.flags import Limit
 
 __all__ = [
+    "ESTIMATE_CHUNK",
+    "MAX_BUCKET",
+    "MIN_BUCKET",
     "MISMATCH_SHARE",
+    "ChunkPreprocessor",
     "DrawbarResult",
+    "Pipeline",
+    "PipelineStream",
+    "bucket",
     "default_cache_dir",
     "drawbar_from_log",
     "estimation_table",
     "machine_fit",
+    "pad_columns",
     "resolve_tables",
 ]
 
 #: Above this share of the moving samples on unreachable / mode-mismatch cells or outside the table, the log
 #: is said not to look like the parameter file's machine.
 MISMATCH_SHARE = 0.20
+#: Estimate bits that say a sample does not fit the table's machine (:func:`machine_fit`).
+UNMATCHED_FLAGS = FLAG_UNREACHABLE | FLAG_OUT_OF_TABLE | int(Limit.MODE_MISMATCH)
+#: Rows per estimate call of a whole log: bounds the JAX working set independently of the log's length.
+ESTIMATE_CHUNK = 1 << 19
+#: Padded batch sizes of a streamed estimate: a pull's rows are cut into chunks of at most ``MAX_BUCKET``
+#: and each is padded to the next power of two from ``MIN_BUCKET``, so a stream uses three shapes,
+#: compiled once (:meth:`Pipeline.warm_up`), instead of one per batch.
+MIN_BUCKET = 256
+MAX_BUCKET = 1024
+
+Key = tuple[int, int]
+
+
+def bucket(n: int) -> int:
+    """The padded size for ``n`` rows (a power of two in ``[MIN_BUCKET, MAX_BUCKET]``)."""
+    return min(MAX_BUCKET, max(MIN_BUCKET, 1 << max(0, (n - 1).bit_length())))
+
+
+def pad_columns(cols: Columns, size: int) -> Columns:
+    """``cols`` extended to ``size`` rows (NaN, False, 0): a fixed shape for the jitted estimator."""
+    n = n_rows(cols)
+    if n == size:
+        return cols
+    out = {}
+    for c, a in cols.items():
+        fill = np.nan if a.dtype.kind == "f" else (False if a.dtype.kind == "b" else 0)
+        out[c] = np.concatenate([a, np.full(size - n, fill, dtype=a.dtype)])
+    return out
 
 
 def default_cache_dir() -> Path:
@@ -89,21 +143,12 @@ class DrawbarResult:
         }
 
 
-def machine_fit(df: pd.DataFrame, summary: dict[str, Any], params: Params) -> dict[str, Any]:
-    """Whether the log looks like the parameter file's machine; adds words to the estimate ``summary``.
-
-    Among the moving samples (ground speed at or above ``estimate.V_grd_min``), the share that
-    falls on unreachable or mode-mismatch cells or outside the table: a log of another tractor
-    (other gear ratios, another engine) lands there. Above :data:`MISMATCH_SHARE` the summary
-    says the log may not come from the machine of the parameter file, naming it; a log without
-    moving samples says so in words.
-    """
-    flags = df["flags"].to_numpy().astype(np.int64)
-    moving = df["V_grd"].to_numpy(np.float64) >= params.estimate.V_grd_min
-    bad = (flags & (FLAG_UNREACHABLE | FLAG_OUT_OF_TABLE | int(Limit.MODE_MISMATCH))) != 0
-    n_moving = int(moving.sum())
-    share = float(bad[moving].mean()) if n_moving else float("nan")
-    summary["unmatched_moving"] = int((bad & moving).sum())
+def machine_fit_counts(
+    n_moving: int, n_unmatched_moving: int, summary: dict[str, Any], params: Params
+) -> dict[str, Any]:
+    """:func:`machine_fit` from its two counts (a stream adds them up chunk by chunk)."""
+    share = n_unmatched_moving / n_moving if n_moving else float("nan")
+    summary["unmatched_moving"] = int(n_unmatched_moving)
     summary["unmatched_share_of_moving"] = share
     words: list[str] = list(summary.get("warnings", []))
     if n_moving == 0:
@@ -119,6 +164,229 @@ def machine_fit(df: pd.DataFrame, summary: dict[str, Any], params: Params) -> di
         )
     summary["warnings"] = words
     return summary
+
+
+def _fit_counts(rows: Mapping[str, Any], params: Params) -> tuple[int, int]:
+    flags = np.asarray(rows["flags"]).astype(np.int64)
+    moving = np.asarray(rows["V_grd"], dtype=np.float64) >= params.estimate.V_grd_min
+    bad = (flags & UNMATCHED_FLAGS) != 0
+    return int(moving.sum()), int((bad & moving).sum())
+
+
+def machine_fit(df: pd.DataFrame | Mapping[str, np.ndarray], summary: dict[str, Any], params: Params) -> dict[str, Any]:
+    """Whether the log looks like the parameter file's machine; adds words to the estimate ``summary``.
+
+    Among the moving samples (ground speed at or above ``estimate.V_grd_min``), the share that
+    falls on unreachable or mode-mismatch cells or outside the table: a log of another tractor
+    (other gear ratios, another engine) lands there. Above :data:`MISMATCH_SHARE` the summary
+    says the log may not come from the machine of the parameter file, naming it; a log without
+    moving samples says so in words. ``df``: estimated rows, a frame or columns.
+    """
+    return machine_fit_counts(*_fit_counts(df, params), summary, params)
+
+
+class ChunkPreprocessor(Protocol):
+    """What :class:`PipelineStream` needs of a preprocessor: push decoded samples, pull 100 Hz rows.
+
+    :class:`jaxcvt.prep.CausalPreprocessor` (live, ``--causal``) and
+    :class:`jaxcvt.prep.streaming.StreamingPreprocessor` (zero-phase, bounded memory) are two.
+    """
+
+    @property
+    def report(self) -> PrepReport: ...
+    def push(self, spn: int, source_address: int, time: Any, value: Any) -> None: ...
+    def pull_columns(self, until_time: float) -> Columns: ...
+    def finish_columns(self) -> Columns: ...
+
+
+class PipelineStream:
+    """The chunk interface: push chunks of decoded signals, pull estimated rows (state carried inside).
+
+    ``push(new)`` takes ``{(spn, sa): (time, value)}`` (what :meth:`jaxcvt.can.decode.Decoder.feed`
+    returns); ``pull(until)`` preprocesses the rows complete up to log time ``until`` and returns
+    their estimate (:data:`jaxcvt.estimate.ESTIMATE_COLUMNS`); ``finish()`` the last rows. The counts
+    of every pulled row add up to :meth:`summary`, which equals the whole log's.
+    """
+
+    def __init__(self, pipeline: Pipeline, pre: ChunkPreprocessor, *, padded: bool = False) -> None:
+        self.pipeline = pipeline
+        self.pre = pre
+        self.padded = padded
+        self.tally = EstimateTally(float(pipeline.params.estimate.V_grd_min))
+        self._moving = 0
+        self._unmatched = 0
+
+    @property
+    def report(self) -> PrepReport:
+        """The preprocessor's report (so far)."""
+        return self.pre.report
+
+    def push(self, new: Mapping[Key, tuple[np.ndarray, np.ndarray]]) -> None:
+        """Add one chunk of decoded samples (SI units), any number of (SPN, source address) keys."""
+        for (spn, sa), (t, v) in new.items():
+            self.pre.push(spn, sa, t, v)
+
+    def pull(self, until_time: float) -> Columns:
+        """The estimated rows of every grid time up to ``until_time`` not emitted yet."""
+        return self._estimate(self.pre.pull_columns(until_time))
+
+    def finish(self) -> Columns:
+        """End of the stream: the estimated rows the preprocessor still holds."""
+        return self._estimate(self.pre.finish_columns())
+
+    def _estimate(self, prep: Columns) -> Columns:
+        out = self.pipeline.estimate(prep, padded=self.padded)
+        if n_rows(out):
+            self.tally.add(out)
+            m, u = _fit_counts(out, self.pipeline.params)
+            self._moving += m
+            self._unmatched += u
+        return out
+
+    def summary(self, warnings: list[str] | None = None) -> dict[str, Any]:
+        """The estimate's counts over every row pulled so far, with :func:`machine_fit`'s words."""
+        s = self.tally.summary()
+        s["warnings"] = list(warnings if warnings is not None else self.pre.report.warnings)
+        return machine_fit_counts(self._moving, self._unmatched, s, self.pipeline.params)
+
+
+@dataclass
+class Pipeline:
+    """Parameters, inverse table and estimation constants: decode -> preprocess -> estimate, once for all.
+
+    Build with :meth:`load` (table file resolved, provenance checked) or directly from a loaded
+    table. ``brixius`` (in ``meta``) says which traction model the constants carry.
+    """
+
+    params: Params
+    table: InverseTable
+    consts: DrawbarConstants
+    dtype: Any = jnp.float32
+    brixius: bool = False
+    tables_path: Path | None = None
+
+    @classmethod
+    def from_table(
+        cls, params: Params, table: InverseTable, *, brixius: bool = False, dtype: Any = jnp.float32
+    ) -> Pipeline:
+        """A pipeline over a loaded inverse table (the constants from ``params``)."""
+        return cls(params, table, constants_from_params(params, brixius=brixius, dtype=dtype), dtype, brixius)
+
+    @classmethod
+    def load(
+        cls,
+        params: Params,
+        tables: str | Path | None = None,
+        cache_dir: str | Path | None = None,
+        *,
+        allow_mismatch: bool = False,
+        brixius: bool = False,
+        progress: bool = True,
+    ) -> Pipeline:
+        """Resolve the table (``tables`` or the cache, built when missing), load its inverse table."""
+        path = resolve_tables(params, tables, cache_dir, progress=progress)
+        pipe = cls.from_table(params, estimation_table(path, params, allow_mismatch=allow_mismatch), brixius=brixius)
+        pipe.tables_path = path
+        return pipe
+
+    # ------------------------------------------------------------------ per chunk
+
+    def estimate(self, prep: Columns, *, padded: bool = False) -> Columns:
+        """Estimated rows of preprocessed rows (arrays in, arrays out).
+
+        ``padded``: cut into chunks of at most :data:`MAX_BUCKET` rows, each padded to a power of two
+        (a stream's few compiled shapes); else chunks of :data:`ESTIMATE_CHUNK` rows.
+        """
+        n = n_rows(prep)
+        if n == 0:
+            return empty_estimate()
+        step = MAX_BUCKET if padded else ESTIMATE_CHUNK
+        if n <= step and not padded:
+            return estimate_columns(prep, self.table, self.consts, dtype=self.dtype)
+        parts = []
+        for a in range(0, n, step):
+            chunk = take_rows(prep, slice(a, a + step))
+            m = n_rows(chunk)
+            if padded:
+                chunk = pad_columns(chunk, bucket(m))
+            out = estimate_columns(chunk, self.table, self.consts, dtype=self.dtype)
+            parts.append(take_rows(out, slice(0, m)) if padded else out)
+        return concat_columns(parts)
+
+    def warm_up(self, prep_columns: tuple[str, ...], max_rows: int = MAX_BUCKET) -> None:
+        """Compile the padded estimate for every bucket size up to ``max_rows`` (before a live stream)."""
+        dtypes = {"four_wd": np.bool_, "pto": np.bool_, "segment": np.int64, "flags": np.uint32}
+        empty: Columns = {c: np.zeros(0, dtype=dtypes.get(c, np.float64)) for c in prep_columns}
+        size = MIN_BUCKET
+        while size <= bucket(max_rows):
+            estimate_columns(pad_columns(empty, size), self.table, self.consts, dtype=self.dtype)
+            size *= 2
+
+    def stream(self, pre: ChunkPreprocessor, *, padded: bool = False) -> PipelineStream:
+        """The chunk interface over a preprocessor (see :class:`PipelineStream`)."""
+        return PipelineStream(self, pre, padded=padded)
+
+    # ------------------------------------------------------------------ whole logs
+
+    def run(
+        self,
+        decoded: Any,
+        *,
+        causal: bool = False,
+        gnss: Any = None,
+        four_wd: str | None = None,
+        pto: str | None = None,
+        stages: dict[str, float] | None = None,
+    ) -> tuple[Columns, PrepReport, dict[str, Any]]:
+        """A whole decoded log: (estimated rows, the preprocessing report, the estimate summary).
+
+        ``stages`` gets the CPU seconds of ``prep`` and ``estimate`` (the fleet's stage shares).
+        """
+        from jaxcvt.prep import preprocess_columns
+
+        clock = time.process_time()
+        prep, rep = preprocess_columns(decoded, self.params, causal=causal, gnss=gnss, four_wd=four_wd, pto=pto)
+        if stages is not None:
+            stages["prep"], clock = time.process_time() - clock, time.process_time()
+        out = self.estimate(prep)
+        if stages is not None:
+            stages["estimate"] = time.process_time() - clock
+        tally = EstimateTally(float(self.params.estimate.V_grd_min))
+        tally.add(out)
+        summary = tally.summary()
+        summary["warnings"] = list(rep.warnings)
+        machine_fit(out, summary, self.params)
+        return out, rep, summary
+
+    def run_log(
+        self,
+        log: str | Path,
+        *,
+        dbc: Any = None,
+        causal: bool = False,
+        skip_bad: bool = False,
+        gnss: Any = None,
+        fmt: str | None = None,
+        columns: Any = None,
+        four_wd: str | None = None,
+        pto: str | None = None,
+    ) -> DrawbarResult:
+        """Decode ``log`` (or read a decoded table), preprocess it at 100 Hz and estimate (:func:`drawbar_from_log`)."""
+        from jaxcvt.exports import open_signals
+
+        decoded = open_signals(log, dbc=dbc, params=self.params, skip_bad=skip_bad, fmt=fmt, columns=columns)
+        out, rep, summary = self.run(decoded, causal=causal, gnss=gnss, four_wd=four_wd, pto=pto)
+        meta = {
+            "log": str(log),
+            "causal": causal,
+            "traction_model": "brixius" if self.brixius else "eq6-fit",
+            "filter": rep.filter,
+        }
+        columns_read = getattr(decoded, "table", None)  # a decoded table: its columns used and ignored
+        if columns_read is not None:
+            meta["table"] = columns_read.to_dict()
+        df = pd.DataFrame(out, columns=list(ESTIMATE_COLUMNS))
+        return DrawbarResult(df, decoded.stats, rep, summary, meta)
 
 
 def drawbar_from_log(
@@ -139,23 +407,16 @@ def drawbar_from_log(
     """Decode ``log`` (or read a decoded table), preprocess it at 100 Hz, and estimate drawbar force, slip and SFC.
 
     ``columns``: a decoded table's column mapping (docs/formats.md); ``four_wd``/``pto``: ``on``,
-    ``off`` or ``unknown`` where the log sends no such state.
+    ``off`` or ``unknown`` where the log sends no such state. :meth:`Pipeline.run_log`.
     """
-    from jaxcvt.exports import open_signals
-    from jaxcvt.prep import preprocess
-
-    decoded = open_signals(log, dbc=dbc, params=params, skip_bad=skip_bad, fmt=fmt, columns=columns)
-    prep_df, prep_report = preprocess(decoded, params, causal=causal, gnss=gnss, four_wd=four_wd, pto=pto)
-    df, est_summary = estimate_samples(prep_df, table, constants_from_params(params, brixius=brixius))
-    est_summary["warnings"] = list(prep_report.warnings)
-    machine_fit(df, est_summary, params)
-    meta = {
-        "log": str(log),
-        "causal": causal,
-        "traction_model": "brixius" if brixius else "eq6-fit",
-        "filter": prep_report.filter,
-    }
-    columns_read = getattr(decoded, "table", None)  # a decoded table: its columns used and ignored
-    if columns_read is not None:
-        meta["table"] = columns_read.to_dict()
-    return DrawbarResult(df, decoded.stats, prep_report, est_summary, meta)
+    return Pipeline.from_table(params, table, brixius=brixius).run_log(
+        log,
+        dbc=dbc,
+        causal=causal,
+        skip_bad=skip_bad,
+        gnss=gnss,
+        fmt=fmt,
+        columns=columns,
+        four_wd=four_wd,
+        pto=pto,
+    )

@@ -30,21 +30,18 @@ def register(subparsers: Subparsers) -> None:
 def run_estimate(args: argparse.Namespace) -> DrawbarResult:
     """Parameters, table and the whole pipeline for one log (the arguments of :func:`add_estimation`)."""
     from jaxcvt.config import load_params
-    from jaxcvt.pipeline import drawbar_from_log, estimation_table, resolve_tables
+    from jaxcvt.pipeline import Pipeline
     from jaxcvt.prep import read_gnss
 
     params = load_params(args.params)
-    table_path = resolve_tables(params, args.tables, args.cache)
-    table = estimation_table(table_path, params, allow_mismatch=args.allow_mismatch)
+    pipeline = Pipeline.load(params, args.tables, args.cache, allow_mismatch=args.allow_mismatch, brixius=args.brixius)
+    table_path = pipeline.tables_path
     gnss = read_gnss(args.gnss, time_offset=args.gnss_offset) if args.gnss is not None else None
-    result = drawbar_from_log(
+    result = pipeline.run_log(
         args.log,
-        params,
-        table,
         dbc=args.dbc,
         causal=args.causal,
         skip_bad=args.skip_bad,
-        brixius=args.brixius,
         gnss=gnss,
         columns=args.columns,
         four_wd=args.four_wd,

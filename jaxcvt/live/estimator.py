@@ -4,7 +4,8 @@
 (J1939 transport-protocol state carried across batches), pushes the new samples into the
 :class:`~jaxcvt.prep.CausalPreprocessor` that the offline causal run uses (causal 1 Hz Butterworth
 with carried state), pulls the 100 Hz rows that are complete and estimates drawbar force, slip and
-SFC per row with :func:`jaxcvt.estimate.estimate_samples` (seed Eqs. 5-7, 15-16), the offline code.
+SFC per row through :class:`jaxcvt.pipeline.PipelineStream` (seed Eqs. 5-7, 15-16), the chunk
+interface of the one pipeline the offline commands use.
 
 Why the live rows equal the offline causal rows: the preprocessor is fed the same samples and
 pulled only up to the newest engine-speed sample (the offline run pulls once, up to the last
@@ -31,11 +32,12 @@ from jaxcvt.can.frames import FrameTable
 from jaxcvt.can.j1939 import SPN_ENGINE_SPEED
 from jaxcvt.config import Params
 from jaxcvt.errors import CanDecodeError, ConfigError
-from jaxcvt.estimate import DrawbarConstants, InverseTable, estimate_samples
+from jaxcvt.estimate import DrawbarConstants, InverseTable
 from jaxcvt.live.catalog import DEFAULT_SETTLE_S
 from jaxcvt.live.output import LIVE_COLUMNS
+from jaxcvt.pipeline import MAX_BUCKET, MIN_BUCKET, Pipeline, PipelineStream, bucket, pad_columns
 from jaxcvt.prep import PREP_COLUMNS, CausalPreprocessor, Columns, resolve_sources
-from jaxcvt.prep.columns import from_frame, n_rows, take_rows, to_frame
+from jaxcvt.prep.columns import n_rows, to_frame
 
 __all__ = [
     "MAX_BUCKET",
@@ -43,50 +45,16 @@ __all__ = [
     "LiveEstimator",
     "SettlingWindow",
     "bucket",
-    "concat_rows",
     "empty_rows",
     "pad_columns",
 ]
 
-#: Padded batch sizes handed to the jitted estimator: a pull's rows are cut into chunks of at most
-#: ``MAX_BUCKET`` and each is padded to the next power of two from ``MIN_BUCKET``, so a stream uses
-#: three shapes, compiled once by :meth:`LiveEstimator.warm_up`, instead of one per batch.
-MIN_BUCKET = 256
-MAX_BUCKET = 1024
-
 Decoded = dict[tuple[int, int], tuple[np.ndarray, np.ndarray]]
-
-
-def bucket(n: int) -> int:
-    """The padded size for ``n`` rows (a power of two in ``[MIN_BUCKET, MAX_BUCKET]``)."""
-    return min(MAX_BUCKET, max(MIN_BUCKET, 1 << max(0, (n - 1).bit_length())))
-
-
-def pad_columns(cols: Columns, size: int) -> Columns:
-    """``cols`` extended to ``size`` rows (NaN, False, 0): a fixed shape for the jitted estimator."""
-    n = n_rows(cols)
-    if n == size:
-        return cols
-    out = {}
-    for c, a in cols.items():
-        fill = np.nan if a.dtype.kind == "f" else (False if a.dtype.kind == "b" else 0)
-        out[c] = np.concatenate([a, np.full(size - n, fill, dtype=a.dtype)])
-    return out
 
 
 def empty_rows() -> Columns:
     """No rows, with the live columns."""
     return {c: np.zeros(0) for c in LIVE_COLUMNS}
-
-
-def concat_rows(parts: list[Columns]) -> Columns:
-    """The rows of ``parts`` one after the other (parts without rows are left out, so dtypes stay)."""
-    parts = [p for p in parts if n_rows(p)]
-    if not parts:
-        return empty_rows()
-    if len(parts) == 1:
-        return parts[0]
-    return {c: np.concatenate([p[c] for p in parts]) for c in LIVE_COLUMNS}
 
 
 @dataclass
@@ -186,6 +154,8 @@ class LiveEstimator:
         self.table = table
         self.consts = consts
         self.dtype = dtype if dtype is not None else jnp.float32
+        self.pipeline = Pipeline(params, table, consts, self.dtype)
+        self.stream: PipelineStream | None = None  # once settled
         self.settle_s = float(settle_s)
         self.decoder = Decoder(dbc, params.can)
         self.fs = float(params.prep.fs)
@@ -214,12 +184,7 @@ class LiveEstimator:
 
     def warm_up(self, max_rows: int = MAX_BUCKET) -> None:
         """Compile the estimator for the padded batch sizes up to ``max_rows`` (before the bus opens)."""
-        dtypes = {"four_wd": np.bool_, "pto": np.bool_, "segment": np.int64, "flags": np.uint32}
-        empty: dict[str, np.ndarray] = {c: np.zeros(0, dtype=dtypes.get(c, np.float64)) for c in PREP_COLUMNS}
-        size = MIN_BUCKET
-        while size <= bucket(max_rows):
-            self._estimate(pad_columns(empty, size))
-            size *= 2
+        self.pipeline.warm_up(PREP_COLUMNS, max_rows)
 
     def feed(self, frames: FrameTable, *, pull: bool = True) -> pd.DataFrame:
         """Decode one batch (time order), preprocess and estimate; the rows it completed (:meth:`feed_columns`)."""
@@ -249,8 +214,8 @@ class LiveEstimator:
                 return empty_rows()
             self._start()
         else:
-            for (spn, sa), (t, v) in new.items():
-                self.cp.push(spn, sa, t, v)
+            assert self.stream is not None
+            self.stream.push(new)
             self._advance(new)
         return self._pull() if pull else empty_rows()
 
@@ -320,6 +285,7 @@ class LiveEstimator:
         for (spn, sa), s in window.series.items():
             cp.push(spn, sa, s.time, s.value)
         self.cp = cp
+        self.stream = self.pipeline.stream(cp, padded=True)
         self._engine_key = sources["omega_ice"]
         eng = window.series.get(self._engine_key)
         self.window = SettlingWindow(self.params.can.engine_source, self.settle_s)
@@ -343,7 +309,7 @@ class LiveEstimator:
                 self._until = max(self._until, float(t[fin].max()))
 
     def _pull(self) -> Columns:
-        if self.cp is None or not math.isfinite(self._until):
+        if self.stream is None or not math.isfinite(self._until):
             return empty_rows()
         # A pull that cannot reach a new grid time would emit nothing; skip it (its cost is fixed).
         # Pulling less often changes no row: each pull still sees every sample up to its time.
@@ -351,21 +317,10 @@ class LiveEstimator:
         if k_until <= self._k_pulled:
             return empty_rows()
         self._k_pulled = k_until
-        prep = self.cp.pull_columns(self._until)
-        n = n_rows(prep)
+        out = self.stream.pull(self._until)
+        n = n_rows(out)
         if n == 0:
             return empty_rows()
-        parts = []
-        for a in range(0, n, MAX_BUCKET):
-            chunk = take_rows(prep, slice(a, a + MAX_BUCKET))
-            m = n_rows(chunk)
-            parts.append(take_rows(self._estimate(pad_columns(chunk, bucket(m))), slice(0, m)))
-        out = concat_rows(parts)
         self.rows += n
         self.valid_rows += int(np.count_nonzero(out["valid"]))
         return out
-
-    def _estimate(self, prep: Columns) -> Columns:
-        """The estimate of preprocessed rows (a padded shape, compiled once per shape)."""
-        out, _ = estimate_samples(to_frame(prep, PREP_COLUMNS), self.table, self.consts, dtype=self.dtype)
-        return from_frame(out)

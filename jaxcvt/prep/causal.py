@@ -20,7 +20,7 @@ from jaxtyping import Float
 
 from jaxcvt.config import Params
 from jaxcvt.errors import CanDecodeError, ConfigError
-from jaxcvt.prep.assemble import assemble
+from jaxcvt.prep.assemble import assemble, assemble_empty
 from jaxcvt.prep.channels import FILTERED, GNSS_SOURCE, PREP_COLUMNS, PREP_UNITS, Channel, Flag, channels
 from jaxcvt.prep.columns import Columns, to_frame
 from jaxcvt.prep.filters import CausalLowpass, butterworth_sos, settling_samples
@@ -147,6 +147,7 @@ class CausalPreprocessor:
         self._seg = -1
         self._tally = RowTally()
         self._late = 0
+        self._core_end = -math.inf  # newest finite engine-speed sample pushed
         self.report = PrepReport(causal=True, fs=self.fs, cutoff=prep.cutoff, filter_order=prep.filter_order)
 
     # ------------------------------------------------------------------ push
@@ -187,6 +188,8 @@ class CausalPreprocessor:
             if tt.size:
                 st.pend_t.append(tt)
                 st.pend_v.append(vv)
+                if st.chan.name == "omega_ice":
+                    self._core_end = max(self._core_end, float(tt.max()))
 
     def push_series(self, series: SignalLike) -> None:
         """Add a decoded :class:`SignalSeries` (``spn``, ``source_address``, ``time``, ``value``)."""
@@ -262,6 +265,12 @@ class CausalPreprocessor:
             if st.n_in and st.key is not None and n not in self.report.sources:
                 self.report.sources[n] = "GNSS sidecar" if st.key == GNSS_SOURCE else f"SPN {st.key[0]} SA {st.key[1]}"
         return rows
+
+    def finish_columns(self) -> Columns:
+        """End of the stream: the rows up to the newest engine-speed sample pushed (as the offline causal run)."""
+        if not math.isfinite(self._core_end) or self._core_end < self._until:
+            return assemble_empty(self.params)
+        return self.pull_columns(self._core_end)
 
     def pull(self, until_time: float) -> pd.DataFrame:
         """:meth:`pull_columns` as a DataFrame (columns :data:`PREP_COLUMNS`, units in ``attrs``)."""
