@@ -36,6 +36,7 @@ from jaxcvt.prep.sources import DecodedLogLike, PinMode, channel_inputs, resolve
 __all__ = [
     "SPARSE_RATE_HZ",
     "STATE_CHOICES",
+    "STATE_CODES",
     "gnss_warnings",
     "input_rate_hz",
     "preprocess",
@@ -50,7 +51,7 @@ SPARSE_RATE_HZ = 2.5
 #: What --four-wd / --pto may say where the log sends no transfer case (SPN 2796) or PTO state (SPN 3948).
 STATE_CHOICES = ("on", "off", "unknown")
 # the J1939 codes a stated state is written as: 4WD high (1) / 2WD high (0); PTO engaged (1) / none (0)
-_STATE_CODES = {"transfer_case": {"on": 1.0, "off": 0.0}, "pto_state": {"on": 1.0, "off": 0.0}}
+STATE_CODES = {"transfer_case": {"on": 1.0, "off": 0.0}, "pto_state": {"on": 1.0, "off": 0.0}}
 
 
 def input_rate_hz(t: np.ndarray) -> float:
@@ -81,7 +82,7 @@ def _stated_states(
             rep_notes.append(f"{name}: unknown ({flags[name]} unknown)")
             continue
         # one stated sample at every engine-speed sample: a discrete state is held only gap_max
-        inputs[name] = (t_log.copy(), np.full(t_log.size, _STATE_CODES[name][value]))
+        inputs[name] = (t_log.copy(), np.full(t_log.size, STATE_CODES[name][value]))
         sources[name] = (-2, -2)  # stated, not read: no SPN, no source address
         rep_notes.append(f"{name} from {flags[name]} {value} (the log has no such state)")
 
