@@ -35,7 +35,7 @@ WRITERS = {
 }
 SUFFIXES = [*WRITERS, "mf4"]
 #: Formats python-can reads from any whole-record prefix (the fuzz checks the frames kept before the damage).
-PREFIX_CHECKED = ["blf", "asc", "log", "trc", "csv"]
+PREFIX_CHECKED = ["blf", "asc", "log", "trc", "csv", "j1939.csv"]
 FMT = {"blf": "blf", "asc": "asc", "log": "candump", "trc": "trc", "csv": "csv"}
 FUZZ = settings(
     max_examples=60,
@@ -91,7 +91,7 @@ def _read_both(path: Path) -> tuple[FrameTable | None, ReadReport]:
     return lenient, lenient_rep
 
 
-HEADER_WORDS = (b";", b"date", b"base", b"internal", b"//", b"begin", b"timestamp,")
+HEADER_WORDS = (b";", b"date", b"base", b"internal", b"//", b"begin", b"timestamp,", b",time,")
 
 
 def _first_frame_line(data: bytes) -> int:
@@ -126,6 +126,8 @@ def _intact_frames(suffix: str, data: bytes, changed_at: int, names: dict[int, s
     with tempfile.TemporaryDirectory() as d:
         path = Path(d) / f"prefix.{suffix}"
         path.write_bytes(prefix)
+        if suffix == "j1939.csv":  # no library reads it: the prefix as a valid log of its own is the reference
+            return read_log(path)
         reader = can.LogReader(str(path))
         try:
             return from_messages(list(reader), fmt=FMT[suffix], channel_names=names)
@@ -190,7 +192,7 @@ def test_mutated_valid_logs(tmp_path: Path, suffix: str, ops: list[tuple[int, in
     mutated = _mutate(data, ops)
     path.write_bytes(mutated)
     read = _read_both(path)
-    if suffix in PREFIX_CHECKED:
+    if suffix != "mf4":  # asammdf reads no prefix of a damaged MF4: only "parse or raise" is checked there
         _assert_prefix_kept(suffix, data, mutated, read)
 
 
@@ -198,7 +200,7 @@ def test_mutated_valid_logs(tmp_path: Path, suffix: str, ops: list[tuple[int, in
 @FUZZ
 @given(cut=st.integers(0, 1 << 20))
 def test_truncated_valid_logs_keep_their_prefix(tmp_path: Path, suffix: str, cut: int) -> None:
-    data = VALID[suffix]
+    data = J1939 if suffix == "j1939.csv" else VALID[suffix]
     cut %= len(data) + 1
     path = tmp_path / f"cut.{suffix}"
     path.write_bytes(data[:cut])
@@ -211,9 +213,26 @@ def test_truncated_valid_logs_keep_their_prefix(tmp_path: Path, suffix: str, cut
 @FUZZ
 @given(ops=MUTATIONS)
 def test_mutated_gzip_logs(tmp_path: Path, suffix: str, ops: list[tuple[int, int, int, int]]) -> None:
+    """A damaged gzip stream keeps the frames of what it decompresses to before the damage."""
     path = tmp_path / f"mutated.{suffix}.gz"
-    path.write_bytes(_mutate(gzip.compress(VALID[suffix]), ops))
-    _read_both(path)
+    blob = _mutate(gzip.compress(VALID[suffix]), ops)
+    path.write_bytes(blob)
+    read = _read_both(path)
+    _assert_prefix_kept(suffix, VALID[suffix], _inflated_before_damage(blob), read)
+
+
+def _inflated_before_damage(blob: bytes) -> bytes:
+    """What a (multi-member) gzip stream decompresses to before its first damaged byte, fed byte by byte."""
+    out = bytearray()
+    z = zlib.decompressobj(wbits=31)
+    for byte in blob:
+        if z.eof:  # another member follows (or garbage, which fails as a member's header)
+            z = zlib.decompressobj(wbits=31)
+        try:
+            out += z.decompress(bytes([byte]))
+        except zlib.error:
+            break
+    return bytes(out)
 
 
 def test_unmutated_inputs_parse(tmp_path: Path) -> None:

@@ -146,14 +146,15 @@ def _check_file(p: Path) -> None:
         raise LogFormatError(f"{p}: the file is empty (0 bytes); it holds no CAN log")
 
 
-def detect_format(path: str | os.PathLike[str]) -> str:
+def detect_format(path: str | os.PathLike[str], *, also_tried: tuple[str, ...] = ()) -> str:
     """The format name of ``path``: from its suffix, or from its first bytes when the suffix says nothing.
 
     A definite suffix (``.blf``, ``.asc``, ``.trc``, ``.mf4``, ``.candump``) names the format. For a
     suffix that says nothing (``VAGUE_SUFFIXES``: ``.txt``, ``.log``, ``.csv``, none; each also
     ``.gz``) or an unknown one, the first bytes decide (``READERS`` in order); when they match no
     format, a vague suffix's own format stands (``.log``: candump, ``.csv``: python-can CSV, whose
-    reader then names the bad line), and any other file is an error that lists what was tried.
+    reader then names the bad line), and any other file is an error that lists what was tried
+    (``also_tried``: what a caller tried before, e.g. the decoded-table header of :mod:`jaxcvt.exports`).
     """
     p = Path(path)
     suffix = log_suffix(p)
@@ -165,7 +166,7 @@ def detect_format(path: str | os.PathLike[str]) -> str:
         return sniffed
     if suffix in FORMATS:
         return FORMATS[suffix]
-    tried = "; ".join(r.signature for r in READERS)
+    tried = "; ".join([*(r.signature for r in READERS), *also_tried])
     known = ", ".join(sorted(FORMATS)) + " (each also .gz)"
     what = (
         f"unknown log suffix {suffix!r}" if suffix not in VAGUE_SUFFIXES else f"the suffix {suffix!r} names no format"
@@ -250,7 +251,10 @@ def iter_log(
     if chunk_frames < 1:
         raise ValueError(f"chunk_frames must be >= 1, got {chunk_frames}")
     if fmt is not None and fmt not in _BY_NAME:
-        raise LogFormatError(f"{p}: unknown format {fmt!r}; use one of {', '.join(FORMAT_NAMES)}")
+        raise LogFormatError(
+            f"{p}: unknown format {fmt!r}; pass fmt= one of {', '.join(FORMAT_NAMES)}",
+            cli_message=f"{p}: unknown --format {fmt!r}; give one of {', '.join(FORMAT_NAMES)}",
+        )
     _check_file(p)
     if fmt is None:
         fmt = detect_format(p)

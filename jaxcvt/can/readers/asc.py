@@ -31,27 +31,9 @@ import numpy as np
 from jaxtyping import Bool, Int64
 
 from ..frames import FD_DLC_TO_LENGTH, FD_LENGTH_TO_DLC, FrameTable
+from . import text
 from .base import ReadContext
-from .text import (
-    HEX_LUT,
-    SPACE_SEPARATORS,
-    FixedLayouts,
-    LineGroup,
-    TextBlocks,
-    Tokens,
-    byte_at,
-    decimal_columns,
-    first_lines,
-    gather,
-    hex_columns,
-    join_by_line,
-    line_bounds,
-    merge_slow_lines,
-    parse_decimal,
-    parse_hex,
-    pipelined,
-    read_fixed_layouts,
-)
+from .text import HEX_LUT, SPACE_SEPARATORS, FixedLayouts, LineGroup, LineReader, TextBlocks
 
 __all__ = ["looks_like", "read_chunks"]
 
@@ -74,7 +56,7 @@ _HEADER_LINE = re.compile(
 
 def looks_like(head: bytes) -> bool:
     """An ASC log starts with its header: ``date ...``, ``base hex|dec ...``, ``internal events logged``."""
-    lines = first_lines(head, 1)
+    lines = text.first_lines(head, 1)
     return bool(lines) and _HEADER_LINE.match(lines[0]) is not None
 
 
@@ -84,7 +66,7 @@ def _lower(a: np.ndarray) -> np.ndarray:
 
 def _tok_is(buf: np.ndarray, s: np.ndarray, e: np.ndarray, word: bytes, prefix: bool, ci: bool) -> np.ndarray:
     w = len(word)
-    ch = gather(buf, np.maximum(s, 0), w, 0)
+    ch = text.gather(buf, np.maximum(s, 0), w, 0)
     if ci:
         ch = _lower(ch)
         word = word.lower()
@@ -93,7 +75,7 @@ def _tok_is(buf: np.ndarray, s: np.ndarray, e: np.ndarray, word: bytes, prefix: 
 
 
 def _all_digits(buf: np.ndarray, s: np.ndarray, e: np.ndarray, width: int = 12) -> np.ndarray:
-    ch = gather(buf, np.maximum(s, 0), width, 0)
+    ch = text.gather(buf, np.maximum(s, 0), width, 0)
     inside = np.arange(width)[None, :] < (e - s)[:, None]
     dig = (ch >= 48) & (ch <= 57)
     return (s >= 0) & (e > s) & (e - s <= width) & (dig | ~inside).all(axis=1)
@@ -139,9 +121,9 @@ def _parse_int_tokens(
     buf: np.ndarray, s: np.ndarray, e: np.ndarray, is_hex: bool, max_width: int
 ) -> tuple[np.ndarray, np.ndarray]:
     if is_hex:
-        v, ok = parse_hex(buf, s, e, max_width)
+        v, ok = text.parse_hex(buf, s, e, max_width)
         return v.astype(np.int64), ok
-    v, ok = parse_decimal(buf, s, e)
+    v, ok = text.parse_decimal(buf, s, e)
     ok &= (v == np.floor(v)) & (v >= 0) & (v < 2**40)
     return np.where(ok, v, 0).astype(np.int64), ok
 
@@ -158,9 +140,9 @@ class _GeneralLines:
         self.buf = buf
         self.line_no = line_no
         self.hdr = hdr
-        starts, _ = line_bounds(buf)
+        starts, _ = text.line_bounds(buf)
         self.n = n = starts.size
-        self.tok = Tokens(buf, starts, _MAX_TOKENS)
+        self.tok = text.Tokens(buf, starts, _MAX_TOKENS)
         self.reason = np.full(n, "", dtype=object)
         self._classify()
         self._channel()
@@ -179,7 +161,7 @@ class _GeneralLines:
         s0, e0 = tok.at(0)
         # a timestamp token: digits '.' digits (python-can's ASC_MESSAGE_REGEX)
         w0 = e0 - s0
-        ch0 = gather(buf, np.maximum(s0, 0), 24, 0)
+        ch0 = text.gather(buf, np.maximum(s0, 0), 24, 0)
         inside = np.arange(24)[None, :] < w0[:, None]
         isdig = inside & (ch0 >= 48) & (ch0 <= 57)
         isdot = inside & (ch0 == 46)
@@ -192,11 +174,11 @@ class _GeneralLines:
             & (dotpos > 0)
             & (dotpos < w0 - 1)
         )
-        self.time, tok_ok = parse_decimal(buf, np.maximum(s0, 0), np.maximum(e0, 0))
+        self.time, tok_ok = text.parse_decimal(buf, np.maximum(s0, 0), np.maximum(e0, 0))
         is_time &= tok_ok
         # lines that are no frames: known header/event words, or a timestamp and something else
         known = np.zeros(n, bool)
-        low = _lower(gather(buf, np.maximum(s0, 0), 26, 0))
+        low = _lower(text.gather(buf, np.maximum(s0, 0), 26, 0))
         for word in _KNOWN_PREFIXES:
             w = np.frombuffer(word, np.uint8)
             known |= (low[:, : w.size] == w[None, :]).all(axis=1)
@@ -334,93 +316,108 @@ class _GeneralLines:
         return table, self.line_no[keep]
 
 
-def _parse_block(
-    buf: np.ndarray, line_numbers: np.ndarray, hdr: _Header, ctx: ReadContext
-) -> tuple[FrameTable, Int64[np.ndarray, " n"]]:
-    """Any ASC line through the general parser (:class:`_GeneralLines`)."""
-    return _GeneralLines(buf, line_numbers, hdr).table(ctx)
-
-
-def _parse_fast(
-    buf: np.ndarray, starts: np.ndarray, ends: np.ndarray, line_no: np.ndarray
-) -> tuple[FrameTable, Int64[np.ndarray, " n"], np.ndarray]:
+class _CanoeColumns:
     """Plain classic data frames in CANoe's fixed columns, without tokenising: the common case.
 
     CANoe and python-can's writer pad a frame line to fixed columns after the timestamp ``t``:
     ``t ch  ID[x]<pad to 15> Rx|Tx<pad to 4> d dlc XX XX ..``. Lines in exactly that layout, base hex,
-    entirely valid, are read here (the mask returned); every other line goes to the general
-    parser, which also reports bad ones.
+    entirely valid, are read here (``shaped``); every other line goes to the general parser, which
+    also reports bad ones. The steps, on every line at once: the timestamp token (:meth:`_timestamp`),
+    the columns after it (:meth:`_columns`), the data bytes (:meth:`_data`), then the numbers of the
+    shaped lines (:meth:`table`).
     """
 
-    def at(p: np.ndarray) -> np.ndarray:
-        return byte_at(buf, p)
+    def __init__(self, buf: np.ndarray, starts: np.ndarray, ends: np.ndarray, line_no: np.ndarray) -> None:
+        self.buf, self.starts, self.ends, self.line_no = buf, starts, ends, line_no
+        self._timestamp()
+        self._columns()
+        self._data()
 
-    head = gather(buf, starts, 24)
-    col24 = np.arange(24)[None, :]
-    first_ns = np.argmax(head != 32, axis=1)
-    after = (head == 32) & (col24 > first_ns[:, None])
-    shaped = after.any(axis=1) & (head != 32).any(axis=1)
-    s0 = starts + first_ns
-    e0 = starts + np.argmax(after, axis=1)
-    # timestamp: digits '.' digits (python-can's ASC_MESSAGE_REGEX)
-    isdot = (head == 46) & (col24 >= first_ns[:, None]) & (col24 < (e0 - starts)[:, None])
-    dotpos = np.argmax(isdot, axis=1) + starts
-    shaped &= (isdot.sum(axis=1) == 1) & (dotpos > s0) & (dotpos < e0 - 1)
-    c1 = at(e0 + 1)
-    shaped &= (c1 >= 48) & (c1 <= 57) & (at(e0 + 2) == 32) & (at(e0 + 3) == 32)
-    ident_area = gather(buf, e0 + 4, 16)
-    id_len = np.argmax(ident_area == 32, axis=1)
-    col16 = np.arange(16)[None, :]
-    pad_ok = ((ident_area == 32) | (col16 < id_len[:, None]) | (col16 >= 15)).all(axis=1)
-    shaped &= (id_len >= 1) & (id_len <= 9) & pad_ok & (ident_area[:, 15] == 32)
-    r0, r1 = at(e0 + 20), at(e0 + 21)
-    rx = (r0 == ord("R")) & (r1 == ord("x"))
-    shaped &= (rx | ((r0 == ord("T")) & (r1 == ord("x")))) & (at(e0 + 22) == 32) & (at(e0 + 23) == 32)
-    shaped &= (at(e0 + 24) == 32) & (at(e0 + 25) == ord("d")) & (at(e0 + 26) == 32)
-    dlc = HEX_LUT[at(e0 + 27)].astype(np.int64)
-    shaped &= (dlc <= 15) & (e0 + 27 < ends) & ((e0 + 28 >= ends) | (at(e0 + 28) == 32))
-    nbytes = np.minimum(8, FD_DLC_TO_LENGTH[np.clip(dlc, 0, 15)])
-    # data: "XX XX .." from e0 + 29, then the end of the line or a space
-    area = gather(buf, e0 + 29, 24)
-    hi = HEX_LUT[area[:, 0:24:3]]
-    lo = HEX_LUT[area[:, 1:24:3]]
-    gap = area[:, 2:24:3]
-    active = np.arange(8)[None, :] < nbytes[:, None]
-    data_end = e0 + 29 + 3 * nbytes - 1
-    shaped &= ~(active & ((hi == 255) | (lo == 255))).any(axis=1)
-    inner = np.arange(8)[None, :] < (nbytes - 1)[:, None]
-    shaped &= ~(inner & (gap != 32)).any(axis=1)
-    shaped &= (nbytes == 0) | (data_end <= ends)
-    shaped &= (nbytes == 0) | (data_end == ends) | (at(data_end) == 32)
-    shaped &= ends > starts
-    rows = np.flatnonzero(shaped)
-    if rows.size == 0:
-        return FrameTable.empty(), np.zeros(0, np.int64), shaped
-    t, t_ok = parse_decimal(buf, s0[rows], e0[rows])
-    id_e = e0[rows] + 4 + id_len[rows]
-    last = at(id_e - 1)
-    ext = (last == ord("x")) | (last == ord("X"))
-    ident, id_ok = parse_hex(buf, e0[rows] + 4, id_e - ext, 8)
-    id_ok &= np.where(ext, ident <= 0x1FFFFFFF, ident <= 0x7FF)
-    good = t_ok & id_ok
-    if not good.all():  # such lines go to the general parser (which says what is wrong)
-        shaped[rows[~good]] = False
-        rows, t, ext, ident = rows[good], t[good], ext[good], ident[good]
-    data = np.where(active[rows], (hi[rows] << 4) | lo[rows], 0).astype(np.uint8)
-    table = FrameTable(
-        timestamp=t,
-        arbitration_id=ident.astype(np.uint32),
-        is_extended=ext,
-        dlc=dlc[rows].astype(np.uint8),
-        length=nbytes[rows].astype(np.uint8),
-        data=data,
-        channel=(c1[rows].astype(np.int16) - 48),
-        is_error=np.zeros(rows.size, bool),
-        is_remote=np.zeros(rows.size, bool),
-        is_fd=np.zeros(rows.size, bool),
-        is_rx=rx[rows],
-    )
-    return table, line_no[rows], shaped
+    def _at(self, p: np.ndarray) -> np.ndarray:
+        return text.byte_at(self.buf, p)
+
+    def _timestamp(self) -> None:
+        """The first token, digits '.' digits (python-can's ASC_MESSAGE_REGEX): its start s0 and end e0."""
+        starts = self.starts
+        head = text.gather(self.buf, starts, 24)
+        col24 = np.arange(24)[None, :]
+        first_ns = np.argmax(head != 32, axis=1)
+        after = (head == 32) & (col24 > first_ns[:, None])
+        self.s0 = s0 = starts + first_ns
+        self.e0 = e0 = starts + np.argmax(after, axis=1)
+        isdot = (head == 46) & (col24 >= first_ns[:, None]) & (col24 < (e0 - starts)[:, None])
+        dotpos = np.argmax(isdot, axis=1) + starts
+        self.shaped = after.any(axis=1) & (head != 32).any(axis=1)
+        self.shaped &= (isdot.sum(axis=1) == 1) & (dotpos > s0) & (dotpos < e0 - 1)
+
+    def _columns(self) -> None:
+        """One channel digit, the identifier padded to 15, ``Rx``/``Tx`` padded to 4, ``d``, a DLC digit."""
+        at, e0 = self._at, self.e0
+        self.c1 = c1 = at(e0 + 1)
+        shaped = (c1 >= 48) & (c1 <= 57) & (at(e0 + 2) == 32) & (at(e0 + 3) == 32)
+        ident_area = text.gather(self.buf, e0 + 4, 16)
+        self.id_len = id_len = np.argmax(ident_area == 32, axis=1)
+        col16 = np.arange(16)[None, :]
+        pad_ok = ((ident_area == 32) | (col16 < id_len[:, None]) | (col16 >= 15)).all(axis=1)
+        shaped &= (id_len >= 1) & (id_len <= 9) & pad_ok & (ident_area[:, 15] == 32)
+        r0, r1 = at(e0 + 20), at(e0 + 21)
+        self.rx = rx = (r0 == ord("R")) & (r1 == ord("x"))
+        shaped &= (rx | ((r0 == ord("T")) & (r1 == ord("x")))) & (at(e0 + 22) == 32) & (at(e0 + 23) == 32)
+        shaped &= (at(e0 + 24) == 32) & (at(e0 + 25) == ord("d")) & (at(e0 + 26) == 32)
+        self.dlc = dlc = HEX_LUT[at(e0 + 27)].astype(np.int64)
+        ends = self.ends
+        shaped &= (dlc <= 15) & (e0 + 27 < ends) & ((e0 + 28 >= ends) | (at(e0 + 28) == 32))
+        self.shaped &= shaped
+
+    def _data(self) -> None:
+        """``XX XX ..`` from column e0 + 29, then the end of the line or a space."""
+        e0, ends, at = self.e0, self.ends, self._at
+        self.nbytes = nbytes = np.minimum(8, FD_DLC_TO_LENGTH[np.clip(self.dlc, 0, 15)])
+        area = text.gather(self.buf, e0 + 29, 24)
+        self.hi = hi = HEX_LUT[area[:, 0:24:3]]
+        self.lo = lo = HEX_LUT[area[:, 1:24:3]]
+        gap = area[:, 2:24:3]
+        self.active = active = np.arange(8)[None, :] < nbytes[:, None]
+        data_end = e0 + 29 + 3 * nbytes - 1
+        shaped = ~(active & ((hi == 255) | (lo == 255))).any(axis=1)
+        inner = np.arange(8)[None, :] < (nbytes - 1)[:, None]
+        shaped &= ~(inner & (gap != 32)).any(axis=1)
+        shaped &= (nbytes == 0) | (data_end <= ends)
+        shaped &= (nbytes == 0) | (data_end == ends) | (at(data_end) == 32)
+        self.shaped &= shaped & (ends > self.starts)
+
+    def table(self) -> tuple[FrameTable, Int64[np.ndarray, " k"]]:
+        """The frames of the shaped lines whose timestamp and identifier parse (the others are given
+        back to the general parser, which says what is wrong: ``shaped`` is cleared for them)."""
+        rows = np.flatnonzero(self.shaped)
+        if rows.size == 0:
+            return FrameTable.empty(), np.zeros(0, np.int64)
+        e0 = self.e0[rows]
+        t, t_ok = text.parse_decimal(self.buf, self.s0[rows], e0)
+        id_e = e0 + 4 + self.id_len[rows]
+        last = self._at(id_e - 1)
+        ext = (last == ord("x")) | (last == ord("X"))
+        ident, id_ok = text.parse_hex(self.buf, e0 + 4, id_e - ext, 8)
+        id_ok &= np.where(ext, ident <= 0x1FFFFFFF, ident <= 0x7FF)
+        good = t_ok & id_ok
+        if not good.all():
+            self.shaped[rows[~good]] = False
+            rows, t, ext, ident = rows[good], t[good], ext[good], ident[good]
+        data = np.where(self.active[rows], (self.hi[rows] << 4) | self.lo[rows], 0).astype(np.uint8)
+        table = FrameTable(
+            timestamp=t,
+            arbitration_id=ident.astype(np.uint32),
+            is_extended=ext,
+            dlc=self.dlc[rows].astype(np.uint8),
+            length=self.nbytes[rows].astype(np.uint8),
+            data=data,
+            channel=(self.c1[rows].astype(np.int16) - 48),
+            is_error=np.zeros(rows.size, bool),
+            is_remote=np.zeros(rows.size, bool),
+            is_fd=np.zeros(rows.size, bool),
+            is_rx=self.rx[rows],
+        )
+        return table, self.line_no[rows]
 
 
 def _parse_group(g: LineGroup) -> tuple[FrameTable, Bool[np.ndarray, " m"]] | None:
@@ -435,15 +432,15 @@ def _parse_group(g: LineGroup) -> tuple[FrameTable, Bool[np.ndarray, " m"]] | No
     dot = [k for k, c in enumerate(t_field) if c[0] == 46]
     if len(dot) != 1 or not 0 < dot[0] < len(t_field) - 1:
         return None
-    ts, ok = decimal_columns(t_field)
-    chan, ok_c = decimal_columns(g.field(1), integer=True)
+    ts, ok = text.decimal_columns(t_field)
+    chan, ok_c = text.decimal_columns(g.field(1), integer=True)
     ok &= ok_c & (chan <= 32767)
     last = g.column(2, -1)
     ext = (last == ord("x")) | (last == ord("X"))
     ident, ok_i = (
-        hex_columns(g.field(2, drop_last=1)) if g.width(2) > 1 else (np.zeros(m, np.uint64), np.zeros(m, bool))
+        text.hex_columns(g.field(2, drop_last=1)) if g.width(2) > 1 else (np.zeros(m, np.uint64), np.zeros(m, bool))
     )
-    plain, ok_p = hex_columns(g.field(2))
+    plain, ok_p = text.hex_columns(g.field(2))
     ident = np.where(ext, ident, plain)
     ok &= np.where(ext, ok_i & (ident <= 0x1FFFFFFF), ok_p & (g.width(2) <= 8) & (ident <= 0x7FF))
     d0, d1 = g.column(3, 0), g.column(3, 1)
@@ -480,35 +477,34 @@ def _parse_group(g: LineGroup) -> tuple[FrameTable, Bool[np.ndarray, " m"]] | No
     return table, ok
 
 
-def _finish_lines(fl: FixedLayouts, hdr: _Header, ctx: ReadContext) -> tuple[FrameTable, Int64[np.ndarray, " n"]]:
-    """A block after its fixed layouts: other plain classic frames through the fast path, every other
-    line through the general one, all in line order."""
-    handled = fl.handled.copy()
-    parts = list(fl.parts)
-    if hdr.is_hex:
-        rest = np.flatnonzero(~handled)
-        table, locs, fast = _parse_fast(fl.buf, fl.starts[rest], fl.ends[rest], fl.line_no[rest])
-        parts.append((table, locs))
-        handled[rest[fast]] = True
-    table, locs = join_by_line(parts)
-    return merge_slow_lines(
-        fl.buf, fl.starts, fl.line_no, ~handled, table, locs, lambda sub, nos: _parse_block(sub, nos, hdr, ctx)
-    )
+class _AscReader(LineReader):
+    """An ASC log after its header (``base`` decides hex or decimal numbers): per block the fixed
+    layouts (base hex), other plain classic frames through :class:`_CanoeColumns`, every other line
+    through :class:`_GeneralLines`, all in line order."""
 
+    def __init__(self, ctx: ReadContext, hdr: _Header, pending: bytes, line_no: int) -> None:
+        super().__init__(ctx)
+        self.hdr = hdr
+        self.separators = SPACE_SEPARATORS if hdr.is_hex else None
+        #: the first line after the header, read while looking for its end, and its number
+        self.pending = pending
+        self.pending_line = line_no
 
-def _fixed_layouts(buf: np.ndarray, first_line: int, hdr: _Header) -> FixedLayouts:
-    return read_fixed_layouts(buf, first_line, SPACE_SEPARATORS if hdr.is_hex else None, _parse_group)
+    def parse_group(self, group: LineGroup) -> tuple[FrameTable, Bool[np.ndarray, " m"]] | None:
+        return _parse_group(group)
 
+    def parse_rest(
+        self, buf: np.ndarray, line_no: Int64[np.ndarray, " n"]
+    ) -> tuple[FrameTable, Int64[np.ndarray, " k"]]:
+        return _GeneralLines(buf, line_no, self.hdr).table(self.ctx)
 
-def read_chunks(stream: BinaryIO, ctx: ReadContext) -> Iterator[tuple[FrameTable, Int64[np.ndarray, " n"]]]:
-    """Frame tables (and line numbers) of an ASC log."""
-    hdr, pending, line_no = _read_header(stream, ctx)
-
-    def blocks(text_blocks: TextBlocks) -> Iterator[tuple[np.ndarray, int]]:
-        # TextBlocks numbers the lines after `pending` from 1; `pending` itself is line `line_no`
+    def blocks(self, lines: TextBlocks) -> Iterator[tuple[np.ndarray, int]]:
+        """The blocks with the pending line in front of the first one; numbered from the header's end
+        (TextBlocks numbers the lines after the pending one from 1)."""
+        pending, line_no = self.pending, self.pending_line
         offset = line_no if pending else line_no - 1
         first_block = True
-        for buf, first in text_blocks:
+        for buf, first in lines:
             if first_block and pending:
                 yield np.concatenate([np.frombuffer(pending, np.uint8), buf]), line_no
             else:
@@ -517,7 +513,20 @@ def read_chunks(stream: BinaryIO, ctx: ReadContext) -> Iterator[tuple[FrameTable
         if first_block and pending:
             yield np.frombuffer(pending, np.uint8), line_no
 
-    text_blocks = TextBlocks(stream, ctx)
-    for fl in pipelined(blocks(text_blocks), lambda buf, first: _fixed_layouts(buf, first, hdr), ctx.threads):
-        yield _finish_lines(fl, hdr, ctx)
-    text_blocks.finish()
+    def finish(self, fl: FixedLayouts) -> tuple[FrameTable, Int64[np.ndarray, " k"]]:
+        """Other plain classic frames through the fast path, every other line through the general one."""
+        handled = fl.handled.copy()
+        parts = list(fl.parts)
+        if self.hdr.is_hex:
+            rest = np.flatnonzero(~handled)
+            fast = _CanoeColumns(fl.buf, fl.starts[rest], fl.ends[rest], fl.line_no[rest])
+            parts.append(fast.table())
+            handled[rest[fast.shaped]] = True
+        table, locs = text.join_by_line(parts)
+        return text.merge_slow_lines(fl.buf, fl.starts, fl.line_no, ~handled, table, locs, self.parse_rest)
+
+
+def read_chunks(stream: BinaryIO, ctx: ReadContext) -> Iterator[tuple[FrameTable, Int64[np.ndarray, " n"]]]:
+    """Frame tables (and line numbers) of an ASC log."""
+    hdr, pending, line_no = _read_header(stream, ctx)
+    yield from _AscReader(ctx, hdr, pending, line_no).chunks(stream)

@@ -157,22 +157,50 @@ class GzipRaw(io.RawIOBase):
                     self.damage = f"the gzip stream ends early (at compressed byte {self.compressed_read})"
                 self._eof = True
                 break
+            before = self.compressed_read
             self.compressed_read += len(raw)
+            saved = self._z.copy()  # to read the part before damage again (zlib returns nothing of a failed call)
             try:
-                out = self._z.decompress(raw)
-                while self._z.eof and self._z.unused_data:
-                    rest = self._z.unused_data
-                    self._z = zlib.decompressobj(wbits=31)
-                    out += self._z.decompress(rest)
+                out = self._inflate(raw)
             except zlib.error as exc:
-                self.damage = f"the gzip data is corrupt near compressed byte {self.compressed_read} ({exc})"
+                self._z = saved
+                out, at = self._inflate_up_to_damage(raw)
+                self.damage = f"the gzip data is corrupt near compressed byte {before + at} ({exc})"
                 self._eof = True
-                out = b""
             self._buf += out
         n = min(want, len(self._buf))
         view[:n] = self._buf[:n]
         self._buf = self._buf[n:]
         return n
+
+    def _inflate(self, raw: bytes) -> bytes:
+        """Decompress ``raw``, a new member after one that ended (``zlib.error`` on damage)."""
+        out = self._z.decompress(raw)
+        while self._z.eof and self._z.unused_data:
+            rest = self._z.unused_data
+            self._z = zlib.decompressobj(wbits=31)
+            out += self._z.decompress(rest)
+        return out
+
+    def _inflate_up_to_damage(self, raw: bytes) -> tuple[bytes, int]:
+        """What ``raw`` decompresses to before its damage, and the damaged byte's offset in ``raw``.
+
+        The read that failed is done again from the state before it, in pieces, and the piece that
+        fails byte by byte: every byte the stream yields before the damage is kept.
+        """
+        out = bytearray()
+        pos, step = 0, 4096
+        while pos < len(raw):
+            saved = self._z.copy()
+            try:
+                out += self._inflate(raw[pos : pos + step])
+            except zlib.error:
+                if step == 1:
+                    return bytes(out), pos
+                self._z, step = saved, 1
+                continue
+            pos += step
+        return bytes(out), pos
 
     def close(self) -> None:
         self._f.close()

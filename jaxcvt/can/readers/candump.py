@@ -23,35 +23,15 @@ from __future__ import annotations
 
 import re
 from collections.abc import Iterator
-from typing import BinaryIO
+from typing import BinaryIO, cast
 
 import numpy as np
 from jaxtyping import Bool, Int64
 
 from ..frames import FD_LENGTH_TO_DLC, FrameTable
+from . import text
 from .base import ReadContext
-from .text import (
-    HEX_LUT,
-    SPACE_SEPARATORS,
-    FixedLayouts,
-    LineGroup,
-    TextBlocks,
-    Tokens,
-    byte_at,
-    decimal_columns,
-    first_lines,
-    gather,
-    hex_columns,
-    join_by_line,
-    line_bounds,
-    merge_slow_lines,
-    parse_decimal,
-    parse_hex,
-    parse_hex_bytes,
-    pipelined,
-    read_fixed_layouts,
-    token_bytes,
-)
+from .text import HEX_LUT, FixedLayouts, LineGroup, LineReader
 
 __all__ = ["looks_like", "read_chunks"]
 
@@ -67,7 +47,7 @@ _TEXT_LINE = re.compile(rb"^(\(\s*\d+(\.\d+)?\)\s+)?\S+\s+[0-9A-Fa-f]+\s+\[\d{1,
 
 def looks_like(head: bytes) -> bool:
     """candump lines: ``(t) iface ID#DATA`` (``-L``) or ``[(t)] iface ID [n] XX ..`` (default, ``-t``)."""
-    lines = first_lines(head, 1)
+    lines = text.first_lines(head, 1)
     return bool(lines) and (_DASH_L_LINE.match(lines[0]) is not None or _TEXT_LINE.match(lines[0]) is not None)
 
 
@@ -110,7 +90,7 @@ class ChannelMap:
 
 
 def _names(buf: np.ndarray, s: np.ndarray, e: np.ndarray) -> np.ndarray:
-    chars = gather(buf, s, _NAME_WIDTH, pad=0)
+    chars = text.gather(buf, s, _NAME_WIDTH, pad=0)
     chars = np.where(np.arange(_NAME_WIDTH)[None, :] < (e - s)[:, None], chars, 0).astype(np.uint8)
     return np.ascontiguousarray(chars).view(f"S{_NAME_WIDTH}").reshape(-1)
 
@@ -126,9 +106,9 @@ class _GeneralLines:
     def __init__(self, buf: np.ndarray, line_no: np.ndarray) -> None:
         self.buf = buf
         self.line_no = line_no
-        starts, _ = line_bounds(buf)
+        starts, _ = text.line_bounds(buf)
         self.n = starts.size
-        self.tok = Tokens(buf, starts, 80)
+        self.tok = text.Tokens(buf, starts, 80)
         self.reason = np.full(self.n, "not a candump line", dtype=object)
         self._classify()
         self._identifier()
@@ -147,7 +127,7 @@ class _GeneralLines:
         self.blank = count == 0
         s0, e0 = tok.at(0)
         has_time = (count >= 1) & (buf[np.maximum(s0, 0)] == 40) & (buf[np.maximum(e0 - 1, 0)] == 41) & (e0 - s0 >= 3)
-        self.t_val, t_ok = parse_decimal(buf, s0 + 1, np.maximum(e0 - 1, s0 + 1), where=has_time)
+        self.t_val, t_ok = text.parse_decimal(buf, s0 + 1, np.maximum(e0 - 1, s0 + 1), where=has_time)
         t_ok &= has_time
         self.has_time = has_time
         self.o = o = has_time.astype(np.int64)  # token offset: 1 when the line starts with a timestamp
@@ -170,7 +150,7 @@ class _GeneralLines:
     def _identifier(self) -> None:
         """Hex; more than three digits: extended (python-can's rule)."""
         id_end = np.where(self.is_l, self.hpos, self.ef)
-        self.ident, id_ok = parse_hex(self.buf, np.maximum(self.sf, 0), np.maximum(id_end, 0), 8)
+        self.ident, id_ok = text.parse_hex(self.buf, np.maximum(self.sf, 0), np.maximum(id_end, 0), 8)
         self.extended = (id_end - self.sf) > 3
         id_ok &= self.extended | (self.ident <= 0x7FF)
         self._reject(~id_ok, "bad identifier")
@@ -179,13 +159,13 @@ class _GeneralLines:
         """``ID#DATA``, ``ID#R[dlc]`` (remote), ``ID##<flags><data>`` (FD); the fourth field R or T."""
         buf, tok, is_l, ef = self.buf, self.tok, self.is_l, self.ef
         p = self.hpos + 1
-        self.is_fd_l = is_l & (p < ef) & (byte_at(buf, p) == 35)
-        flags_ch = HEX_LUT[byte_at(buf, p + 1)]
+        self.is_fd_l = is_l & (p < ef) & (text.byte_at(buf, p) == 35)
+        flags_ch = HEX_LUT[text.byte_at(buf, p + 1)]
         fd_flags_ok = ~self.is_fd_l | ((p + 1 < ef) & (flags_ch != 255))
         self.pdata = pdata = np.where(self.is_fd_l, p + 2, p)
-        first_data = byte_at(buf, pdata)
+        first_data = text.byte_at(buf, pdata)
         self.is_remote_l = is_l & ~self.is_fd_l & (pdata < ef) & ((first_data == 82) | (first_data == 114))
-        rdlc, rdlc_ok = parse_decimal(buf, pdata + 1, np.maximum(ef, pdata + 1), where=self.is_remote_l)
+        rdlc, rdlc_ok = text.parse_decimal(buf, pdata + 1, np.maximum(ef, pdata + 1), where=self.is_remote_l)
         self.rdlc = np.where(ef > pdata + 1, rdlc, 0)
         rdlc_ok = (ef == pdata + 1) | (
             rdlc_ok & (self.rdlc == np.floor(self.rdlc)) & (self.rdlc >= 0) & (self.rdlc <= 15)
@@ -207,7 +187,7 @@ class _GeneralLines:
     def _text_payload(self) -> None:
         """``[n] XX XX ..`` or ``[n] remote request``; a two-digit length (``[08]``) is CAN FD."""
         buf, tok, is_default, sb, eb = self.buf, self.tok, self.is_default, self.sb, self.eb
-        blen, blen_ok = parse_decimal(buf, sb + 1, np.maximum(eb - 1, sb + 1), where=is_default)
+        blen, blen_ok = text.parse_decimal(buf, sb + 1, np.maximum(eb - 1, sb + 1), where=is_default)
         blen_ok &= (blen == np.floor(blen)) & (blen >= 0) & (blen <= 64)
         self.nbytes_d = nbytes_d = np.where(blen_ok, blen, 0).astype(np.int64)
         first_tok = self.o + 3
@@ -216,7 +196,7 @@ class _GeneralLines:
             is_default
             & (sr >= 0)
             & (er - sr == 6)
-            & (gather(buf, np.maximum(sr, 0), 6, 0) == np.frombuffer(b"remote", np.uint8)).all(axis=1)
+            & (text.gather(buf, np.maximum(sr, 0), 6, 0) == np.frombuffer(b"remote", np.uint8)).all(axis=1)
         )
         self.fd_d = is_default & ((nbytes_d > 8) | (eb - sb == 4))
         d_ok = blen_ok & (FD_LENGTH_TO_DLC[np.clip(nbytes_d, 0, 64)] >= 0)
@@ -231,7 +211,7 @@ class _GeneralLines:
         data = np.zeros((n, width), np.uint8)
         if is_l.any():
             nbytes = np.where(is_l & ~self.is_remote_l, self.nbytes_l, 0)
-            dl, dl_ok = parse_hex_bytes(buf, np.maximum(self.pdata, 0), nbytes, width)
+            dl, dl_ok = text.parse_hex_bytes(buf, np.maximum(self.pdata, 0), nbytes, width)
             data = np.where(is_l[:, None], dl, data)
             self._reject(is_l & ~dl_ok, "data is not hex")
         if is_default.any():
@@ -243,7 +223,7 @@ class _GeneralLines:
             for off in (0, 1):
                 rows = is_default & ~self.is_remote_d & (self.o == off)
                 if rows.any():
-                    vals, valid = token_bytes(buf, tok.start, tok.end, off + 3, kmax)
+                    vals, valid = text.token_bytes(buf, tok.start, tok.end, off + 3, kmax)
                     need = np.arange(kmax)[None, :] < nbytes_d[:, None]
                     dd[rows, :kmax] = vals[rows]
                     dd_ok[rows] = ~(need & ~valid)[rows].any(axis=1)
@@ -294,13 +274,6 @@ class _GeneralLines:
         return table, self.line_no[keep]
 
 
-def _parse_block(
-    buf: np.ndarray, line_numbers: np.ndarray, ctx: ReadContext, chans: ChannelMap
-) -> tuple[FrameTable, Int64[np.ndarray, " n"]]:
-    """Any candump line through the general parser (:class:`_GeneralLines`)."""
-    return _GeneralLines(buf, line_numbers).table(ctx, chans)
-
-
 def _pick(positions: np.ndarray, idx: np.ndarray) -> np.ndarray:
     """``positions[idx]``, a huge number where idx is past the end."""
     if positions.size == 0:
@@ -314,108 +287,147 @@ def _next_at_or_after(positions: np.ndarray, at: np.ndarray) -> tuple[np.ndarray
     return _pick(positions, idx), idx
 
 
-def _parse_fast(
-    buf: np.ndarray, starts: np.ndarray, ends: np.ndarray, line_no: np.ndarray, ctx: ReadContext, chans: ChannelMap
-) -> tuple[FrameTable, Int64[np.ndarray, " n"], np.ndarray]:
+class _DashLLines:
     """``candump -L`` lines, found by their separators only (no tokenising): the common case, fast.
 
-    Returns the frames, their line numbers and the mask of lines this path handled (parsed or
-    reported bad); the other lines go to the general parser.
+    The steps: the shape of each line from the positions of ``)``, spaces and ``#`` (:meth:`_shape`),
+    then on the shaped lines the timestamp and identifier (:meth:`_identifier`), the payload layout
+    (:meth:`_payload`), the data bytes and a remote frame's DLC (:meth:`_data`); :meth:`table` makes
+    the frames. ``shaped`` marks the lines this path handled (parsed or reported bad); the others go
+    to the general parser.
     """
 
-    def at(p: np.ndarray) -> np.ndarray:
-        return byte_at(buf, p)
+    REASONS = ("", "bad timestamp", "bad identifier", "impossible DLC or bad data", "data is not hex")
 
-    nonblank = ends > starts
-    close, _ = _next_at_or_after(np.flatnonzero(buf == 41), starts)  # ')'
-    spaces = np.flatnonzero(buf == 32)
-    s1, i1 = _next_at_or_after(spaces, close + 2)  # the space after the interface name
-    s2 = _pick(spaces, i1 + 1)
-    s3 = _pick(spaces, i1 + 2)
-    hpos, _ = _next_at_or_after(np.flatnonzero(buf == 35), s1 + 1)  # '#'
-    frame_end = np.where(s2 < ends, s2, ends)
-    c_dir = at(s2 + 1) | 0x20
-    suffix = (s2 < ends) & (s3 >= ends) & (ends - s2 == 2) & ((c_dir == ord("r")) | (c_dir == ord("t")))
-    shaped = (
-        nonblank
-        & (at(starts) == 40)
-        & (close < ends)
-        & (at(close + 1) == 32)
-        & (s1 < ends)
-        & (s1 > close + 2)
-        & (s1 - close - 2 <= _NAME_WIDTH - 1)
-        & (hpos > s1 + 1)
-        & (hpos < frame_end)
-        & ((s2 >= ends) | suffix)
-    )
-    rows = np.flatnonzero(shaped)
-    if rows.size == 0:
-        return FrameTable.empty(), np.zeros(0, np.int64), shaped
-    st, cl, i_end, hp, fe = starts[rows], close[rows], s1[rows], hpos[rows], frame_end[rows]
-    m = rows.size
-    ts, ok = parse_decimal(buf, st + 1, cl)
-    why = np.where(ok, 0, 1)
-    ident, id_ok = parse_hex(buf, i_end + 1, hp, 8)
-    extended = hp - i_end - 1 > 3
-    id_ok &= extended | (ident <= 0x7FF)
-    why = np.where((why == 0) & ~id_ok, 2, why)
-    c1 = at(hp + 1)
-    is_fd = (hp + 1 < fe) & (c1 == 35)
-    is_remote = ~is_fd & (hp + 1 < fe) & ((c1 | 0x20) == ord("r"))
-    flags_ok = ~is_fd | ((hp + 2 < fe) & (HEX_LUT[at(hp + 2)] != 255))
-    pdata = np.where(is_fd, hp + 3, hp + 1)
-    nchar = fe - pdata
-    nbytes = np.where(is_remote, 0, nchar // 2)
-    size_ok = flags_ok & np.where(
-        is_remote,
-        nchar <= 3,
-        (nchar % 2 == 0) & np.where(is_fd, FD_LENGTH_TO_DLC[np.clip(nbytes, 0, 64)] >= 0, nbytes <= 8),
-    )
-    size_ok &= nbytes <= 64
-    why = np.where((why == 0) & ~size_ok, 3, why)
-    width = 64 if bool((is_fd & size_ok).any()) else 8
-    data, data_ok = parse_hex_bytes(buf, pdata, np.where(size_ok & ~is_remote, nbytes, 0), width)
-    why = np.where((why == 0) & ~data_ok, 4, why)
-    rdlc = np.zeros(m, np.int64)
-    if is_remote.any():
-        rr = np.flatnonzero(is_remote & (nchar > 1))
-        val, vok = parse_decimal(buf, pdata[rr] + 1, fe[rr])
-        vok &= (val == np.floor(val)) & (val >= 0) & (val <= 15)
-        rdlc[rr] = np.where(vok, val, 0).astype(np.int64)
-        bad_r = np.zeros(m, bool)
-        bad_r[rr[~vok]] = True
-        why = np.where((why == 0) & bad_r, 3, why)
-    reasons = ("", "bad timestamp", "bad identifier", "impossible DLC or bad data", "data is not hex")
-    bad = np.flatnonzero(why != 0)
-    if bad.size:
-        i = int(bad[0])
-        ctx.bad(f"line {int(line_no[rows[i]])}", reasons[int(why[i])], count=bad.size)
-    keep = why == 0
-    is_err = ((ident & CAN_ERR_FLAG) != 0) & ((ident & CAN_ERR_BUSERROR) != 0)
-    is_remote &= ~is_err
-    length = np.where(is_err | is_remote, 0, nbytes)
-    dlc = np.where(is_fd, FD_LENGTH_TO_DLC[np.clip(length, 0, 64)], np.where(is_remote, rdlc, length))
-    dlc = np.where(is_err, 0, dlc)
-    data = np.where(is_err[:, None], 0, data)
-    # interface names: usually one or two, compared as 16-byte strings
-    names = _names(buf, cl + 2, i_end)
-    channel = np.where(is_err, -1, chans.map(names))
-    is_rx = ~(suffix[rows] & ((at(s2[rows] + 1) | 0x20) == ord("t"))) | is_err
-    k = keep
-    table = FrameTable(
-        timestamp=ts[k],
-        arbitration_id=np.where(is_err, 0, ident & 0x1FFFFFFF)[k].astype(np.uint32),
-        is_extended=(extended | is_err)[k],
-        dlc=dlc[k].astype(np.uint8),
-        length=length[k].astype(np.uint8),
-        data=np.ascontiguousarray(data[k]),
-        channel=channel[k].astype(np.int16),
-        is_error=is_err[k],
-        is_remote=is_remote[k],
-        is_fd=is_fd[k],
-        is_rx=is_rx[k],
-    )
-    return table, line_no[rows][k], shaped
+    def __init__(self, buf: np.ndarray, starts: np.ndarray, ends: np.ndarray, line_no: np.ndarray) -> None:
+        self.buf = buf
+        self.line_no = line_no
+        #: per shaped line: 0, or the first reason it fails for (an index into REASONS)
+        self.why: Int64[np.ndarray, " m"] = np.zeros(0, np.int64)
+        self._shape(starts, ends)
+        if self.rows.size:
+            self._identifier()
+            self._payload()
+            self._data()
+
+    def _at(self, p: np.ndarray) -> np.ndarray:
+        return text.byte_at(self.buf, p)
+
+    def _fail(self, bad: np.ndarray, code: int) -> None:
+        """The first reason (an index into REASONS) a shaped line fails for."""
+        self.why = np.where((self.why == 0) & bad, code, self.why)
+
+    def _shape(self, starts: np.ndarray, ends: np.ndarray) -> None:
+        """``(t) iface ID#DATA [R|T]``: each separator the first of its kind after the one before."""
+        buf, at = self.buf, self._at
+        close, _ = _next_at_or_after(np.flatnonzero(buf == 41), starts)  # ')'
+        spaces = np.flatnonzero(buf == 32)
+        s1, i1 = _next_at_or_after(spaces, close + 2)  # the space after the interface name
+        s2 = _pick(spaces, i1 + 1)
+        s3 = _pick(spaces, i1 + 2)
+        hpos, _ = _next_at_or_after(np.flatnonzero(buf == 35), s1 + 1)  # '#'
+        frame_end = np.where(s2 < ends, s2, ends)
+        c_dir = at(s2 + 1) | 0x20
+        suffix = (s2 < ends) & (s3 >= ends) & (ends - s2 == 2) & ((c_dir == ord("r")) | (c_dir == ord("t")))
+        self.shaped = (
+            (ends > starts)
+            & (at(starts) == 40)
+            & (close < ends)
+            & (at(close + 1) == 32)
+            & (s1 < ends)
+            & (s1 > close + 2)
+            & (s1 - close - 2 <= _NAME_WIDTH - 1)
+            & (hpos > s1 + 1)
+            & (hpos < frame_end)
+            & ((s2 >= ends) | suffix)
+        )
+        self.rows = rows = np.flatnonzero(self.shaped)
+        self.st, self.cl, self.i_end, self.hp, self.fe = (
+            starts[rows],
+            close[rows],
+            s1[rows],
+            hpos[rows],
+            frame_end[rows],
+        )
+        # "T" after the frame: transmitted
+        self.is_rx = ~(suffix[rows] & ((at(s2[rows] + 1) | 0x20) == ord("t")))
+        self.why = np.zeros(rows.size, np.int64)
+
+    def _identifier(self) -> None:
+        """The timestamp in ``(..)`` and the identifier before ``#``: more than three digits, extended."""
+        self.ts, ok = text.parse_decimal(self.buf, self.st + 1, self.cl)
+        self._fail(~ok, 1)
+        self.ident, id_ok = text.parse_hex(self.buf, self.i_end + 1, self.hp, 8)
+        self.extended = self.hp - self.i_end - 1 > 3
+        self._fail(~(id_ok & (self.extended | (self.ident <= 0x7FF))), 2)
+
+    def _payload(self) -> None:
+        """``#DATA``, ``#R[dlc]`` (remote) or ``##<flags><data>`` (FD); the byte count fits the kind."""
+        hp, fe = self.hp, self.fe
+        c1 = self._at(hp + 1)
+        self.is_fd = is_fd = (hp + 1 < fe) & (c1 == 35)
+        self.is_remote = is_remote = ~is_fd & (hp + 1 < fe) & ((c1 | 0x20) == ord("r"))
+        flags_ok = ~is_fd | ((hp + 2 < fe) & (HEX_LUT[self._at(hp + 2)] != 255))
+        self.pdata = np.where(is_fd, hp + 3, hp + 1)
+        self.nchar = nchar = fe - self.pdata
+        self.nbytes = nbytes = np.where(is_remote, 0, nchar // 2)
+        size_ok = flags_ok & np.where(
+            is_remote,
+            nchar <= 3,
+            (nchar % 2 == 0) & np.where(is_fd, FD_LENGTH_TO_DLC[np.clip(nbytes, 0, 64)] >= 0, nbytes <= 8),
+        )
+        self.size_ok = size_ok = size_ok & (nbytes <= 64)
+        self._fail(~size_ok, 3)
+
+    def _data(self) -> None:
+        """The data bytes (hex pairs) and a remote frame's DLC digits."""
+        width = 64 if bool((self.is_fd & self.size_ok).any()) else 8
+        self.data, data_ok = text.parse_hex_bytes(
+            self.buf, self.pdata, np.where(self.size_ok & ~self.is_remote, self.nbytes, 0), width
+        )
+        self._fail(~data_ok, 4)
+        self.rdlc = np.zeros(self.rows.size, np.int64)
+        if self.is_remote.any():
+            rr = np.flatnonzero(self.is_remote & (self.nchar > 1))
+            val, vok = text.parse_decimal(self.buf, self.pdata[rr] + 1, self.fe[rr])
+            vok &= (val == np.floor(val)) & (val >= 0) & (val <= 15)
+            self.rdlc[rr] = np.where(vok, val, 0).astype(np.int64)
+            bad_r = np.zeros(self.rows.size, bool)
+            bad_r[rr[~vok]] = True
+            self._fail(bad_r, 3)
+
+    def table(self, ctx: ReadContext, chans: ChannelMap) -> tuple[FrameTable, Int64[np.ndarray, " k"]]:
+        """The frames of the good lines (error frames as python-can makes them); bad lines reported."""
+        if self.rows.size == 0:
+            return FrameTable.empty(), np.zeros(0, np.int64)
+        bad = np.flatnonzero(self.why != 0)
+        if bad.size:
+            i = int(bad[0])
+            ctx.bad(f"line {int(self.line_no[self.rows[i]])}", self.REASONS[int(self.why[i])], count=bad.size)
+        k = self.why == 0
+        ident = self.ident
+        is_err = ((ident & CAN_ERR_FLAG) != 0) & ((ident & CAN_ERR_BUSERROR) != 0)
+        is_remote = self.is_remote & ~is_err
+        length = np.where(is_err | is_remote, 0, self.nbytes)
+        dlc = np.where(self.is_fd, FD_LENGTH_TO_DLC[np.clip(length, 0, 64)], np.where(is_remote, self.rdlc, length))
+        dlc = np.where(is_err, 0, dlc)
+        data = np.where(is_err[:, None], 0, self.data)
+        # interface names: usually one or two, compared as 16-byte strings
+        channel = np.where(is_err, -1, chans.map(_names(self.buf, self.cl + 2, self.i_end)))
+        table = FrameTable(
+            timestamp=self.ts[k],
+            arbitration_id=np.where(is_err, 0, ident & 0x1FFFFFFF)[k].astype(np.uint32),
+            is_extended=(self.extended | is_err)[k],
+            dlc=dlc[k].astype(np.uint8),
+            length=length[k].astype(np.uint8),
+            data=np.ascontiguousarray(data[k]),
+            channel=channel[k].astype(np.int16),
+            is_error=is_err[k],
+            is_remote=is_remote[k],
+            is_fd=self.is_fd[k],
+            is_rx=(self.is_rx | is_err)[k],
+        )
+        return table, self.line_no[self.rows][k]
 
 
 def _parse_group(g: LineGroup) -> tuple[FrameTable, Bool[np.ndarray, " m"]] | None:
@@ -433,9 +445,9 @@ def _parse_group(g: LineGroup) -> tuple[FrameTable, Bool[np.ndarray, " m"]] | No
         return None
     m = g.rows.size
     ok = (g.column(0, 0) == 40) & (g.column(0, -1) == 41) & (frame[id_len] == 35)
-    ts, ok_t = decimal_columns(g.field(0)[1:-1])
+    ts, ok_t = text.decimal_columns(g.field(0)[1:-1])
     ok &= ok_t
-    ident, ok_i = hex_columns(frame[:id_len])
+    ident, ok_i = text.hex_columns(frame[:id_len])
     extended = id_len > 3
     ok &= ok_i & (extended | (ident <= 0x7FF))
     # error frames (error flag and bus-error class) go the fast path's way
@@ -475,36 +487,36 @@ def _parse_group(g: LineGroup) -> tuple[FrameTable, Bool[np.ndarray, " m"]] | No
     return table, ok
 
 
-def _finish_lines(fl: FixedLayouts, ctx: ReadContext, chans: ChannelMap) -> tuple[FrameTable, Int64[np.ndarray, " n"]]:
-    """A block after its fixed layouts: their interfaces numbered, other ``-L`` lines through the fast
-    path, everything else through the general parser, all in line order."""
-    for (table, _), names in zip(fl.parts, fl.extras, strict=True):
-        table.channel[:] = chans.map(names)  # type: ignore[arg-type]
-    handled = fl.handled.copy()
-    rest = np.flatnonzero(~handled)
-    table, locs, fast = _parse_fast(fl.buf, fl.starts[rest], fl.ends[rest], fl.line_no[rest], ctx, chans)
-    handled[rest[fast]] = True
-    table, locs = join_by_line([*fl.parts, (table, locs)])
-    blank = fl.ends == fl.starts
-    return merge_slow_lines(
-        fl.buf,
-        fl.starts,
-        fl.line_no,
-        ~handled & ~blank,
-        table,
-        locs,
-        lambda sub, nos: _parse_block(sub, nos, ctx, chans),
-    )
+class _CandumpReader(LineReader):
+    """A candump log: the interfaces numbered over the whole file (:class:`ChannelMap`); per block the
+    fixed layouts, other ``-L`` lines through :class:`_DashLLines`, the rest through :class:`_GeneralLines`."""
 
+    def __init__(self, ctx: ReadContext) -> None:
+        super().__init__(ctx)
+        self.chans = ChannelMap(ctx)
 
-def _fixed_layouts(buf: np.ndarray, first_line: int) -> FixedLayouts:
-    return read_fixed_layouts(buf, first_line, SPACE_SEPARATORS, _parse_group)
+    def parse_group(self, group: LineGroup) -> tuple[FrameTable, Bool[np.ndarray, " m"]] | None:
+        return _parse_group(group)
+
+    def parse_rest(
+        self, buf: np.ndarray, line_no: Int64[np.ndarray, " n"]
+    ) -> tuple[FrameTable, Int64[np.ndarray, " k"]]:
+        return _GeneralLines(buf, line_no).table(self.ctx, self.chans)
+
+    def finish(self, fl: FixedLayouts) -> tuple[FrameTable, Int64[np.ndarray, " k"]]:
+        """The fixed layouts' interfaces numbered (here: the numbers are shared state), other ``-L``
+        lines through the fast path, everything else through the general parser, in line order."""
+        for (table, _), names in zip(fl.parts, fl.extras, strict=True):
+            table.channel[:] = self.chans.map(cast(np.ndarray, names))  # _parse_group put the names there
+        handled = fl.handled.copy()
+        rest = np.flatnonzero(~handled)
+        fast = _DashLLines(fl.buf, fl.starts[rest], fl.ends[rest], fl.line_no[rest])
+        handled[rest[fast.shaped]] = True
+        table, locs = text.join_by_line([*fl.parts, fast.table(self.ctx, self.chans)])
+        blank = fl.ends == fl.starts
+        return text.merge_slow_lines(fl.buf, fl.starts, fl.line_no, ~handled & ~blank, table, locs, self.parse_rest)
 
 
 def read_chunks(stream: BinaryIO, ctx: ReadContext) -> Iterator[tuple[FrameTable, Int64[np.ndarray, " n"]]]:
     """Frame tables (and line numbers) of a candump log."""
-    chans = ChannelMap(ctx)
-    blocks = TextBlocks(stream, ctx)
-    for fl in pipelined(iter(blocks), _fixed_layouts, ctx.threads):
-        yield _finish_lines(fl, ctx, chans)
-    blocks.finish()
+    yield from _CandumpReader(ctx).chunks(stream)

@@ -16,25 +16,9 @@ import numpy as np
 from jaxtyping import Bool, Int64
 
 from ..frames import FD_LENGTH_TO_DLC, FrameTable
+from . import text
 from .base import ReadContext
-from .text import (
-    COMMA_SEPARATORS,
-    FixedLayouts,
-    LineGroup,
-    TextBlocks,
-    decimal_columns,
-    first_lines,
-    gather,
-    hex_columns,
-    join_by_line,
-    line_bounds,
-    merge_slow_lines,
-    parse_decimal,
-    parse_hex,
-    pipelined,
-    read_fixed_layouts,
-    split_fields,
-)
+from .text import COMMA_SEPARATORS, LineGroup, LineReader
 
 __all__ = ["HEADER", "looks_like", "read_chunks"]
 
@@ -50,7 +34,7 @@ HEADER = b"timestamp,arbitration_id,extended,remote,error,dlc,data"
 
 def looks_like(head: bytes) -> bool:
     """python-can's CSV starts with its header ``timestamp,arbitration_id,...``."""
-    lines = first_lines(head, 1)
+    lines = text.first_lines(head, 1)
     return bool(lines) and lines[0].lower().startswith(b"timestamp,arbitration_id")
 
 
@@ -68,7 +52,7 @@ def _base64(buf: np.ndarray, s: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, 
     width = e - s
     ok = (width % 4 == 0) & (width <= 88)
     w = 88 if n and int(width.max(initial=0)) > 12 else 12
-    ch = gather(buf, s, w, pad=_PAD)
+    ch = text.gather(buf, s, w, pad=_PAD)
     inside = np.arange(w)[None, :] < width[:, None]
     ch = np.where(inside, ch, np.uint8(_PAD))
     is_pad = ch == _PAD
@@ -104,9 +88,9 @@ def _parse_group(g: LineGroup) -> tuple[FrameTable, Bool[np.ndarray, " m"]] | No
     if g.field_start[6] != g.field_end[5] + 1 or g.field_end[6] != g.matrix.shape[1]:
         return None  # an empty field somewhere: the line parser decides
     m = g.rows.size
-    ts, ok = decimal_columns(g.field(0))
+    ts, ok = text.decimal_columns(g.field(0))
     ok &= (g.column(1, 0) == ord("0")) & ((g.column(1, 1) | 0x20) == ord("x"))
-    ident, ok_i = hex_columns(g.field(1)[2:])
+    ident, ok_i = text.hex_columns(g.field(1)[2:])
     ok &= ok_i & (ident <= 0x1FFFFFFF)
     flags = []
     for k in (2, 3, 4):
@@ -114,7 +98,7 @@ def _parse_group(g: LineGroup) -> tuple[FrameTable, Bool[np.ndarray, " m"]] | No
         ok &= (c == ord("0")) | (c == ord("1"))
         flags.append(c == ord("1"))
     ext, remote, error = flags
-    dlc, ok_d = decimal_columns(g.field(5), integer=True)
+    dlc, ok_d = text.decimal_columns(g.field(5), integer=True)
     ok &= ok_d & (dlc <= 15)
     # base64: '=' only in the last two columns, the last one first
     cols = g.field(6)
@@ -154,38 +138,45 @@ def _parse_group(g: LineGroup) -> tuple[FrameTable, Bool[np.ndarray, " m"]] | No
     return table, ok
 
 
-def _finish_lines(fl: FixedLayouts, ctx: ReadContext) -> tuple[FrameTable, Int64[np.ndarray, " n"]]:
-    """A block after its fixed layouts: every other row through the line parser, all in line order."""
-    table, locs = join_by_line(fl.parts)
-    return merge_slow_lines(
-        fl.buf, fl.starts, fl.line_no, ~fl.handled, table, locs, lambda sub, nos: _parse_rows(sub, nos, ctx)
-    )
+class _CsvReader(LineReader):
+    """python-can CSV rows after the header line: rows of one fixed layout by columns, any other row
+    through the line parser (:func:`_parse_rows`)."""
 
+    separators = COMMA_SEPARATORS
 
-def _fixed_layouts(buf: np.ndarray, first_line: int) -> FixedLayouts:
-    return read_fixed_layouts(buf, first_line + 1, COMMA_SEPARATORS, _parse_group)  # line 1 is the header
+    def __init__(self, ctx: ReadContext) -> None:
+        super().__init__(ctx)
+        self.lines_before = 1  # the header
+
+    def parse_group(self, group: LineGroup) -> tuple[FrameTable, Bool[np.ndarray, " m"]] | None:
+        return _parse_group(group)
+
+    def parse_rest(
+        self, buf: np.ndarray, line_no: Int64[np.ndarray, " n"]
+    ) -> tuple[FrameTable, Int64[np.ndarray, " k"]]:
+        return _parse_rows(buf, line_no, self.ctx)
 
 
 def _parse_rows(
     buf: np.ndarray, line_no: Int64[np.ndarray, " n"], ctx: ReadContext
 ) -> tuple[FrameTable, Int64[np.ndarray, " n"]]:
     """Any row (the line parser): every field found by its commas and checked."""
-    starts, ends = line_bounds(buf)
+    starts, ends = text.line_bounds(buf)
     blank = ends == starts
-    fs, fe, count = split_fields(buf, starts, ends, 44, 7)
+    fs, fe, count = text.split_fields(buf, starts, ends, 44, 7)
     ok = ~blank & (count == 7)
     reason = np.where(ok | blank, "", "not 7 comma-separated fields").astype(object)
-    t, ok_t = parse_decimal(buf, np.maximum(fs[:, 0], 0), np.maximum(fe[:, 0], 0))
+    t, ok_t = text.parse_decimal(buf, np.maximum(fs[:, 0], 0), np.maximum(fe[:, 0], 0))
     # identifier: "0x1abc" (python-can's int(text, 16) takes the prefix too)
     s1, e1 = np.maximum(fs[:, 1], 0), np.maximum(fe[:, 1], 0)
     c0, c1 = buf[np.clip(s1, 0, buf.size - 1)], buf[np.clip(s1 + 1, 0, buf.size - 1)] | 0x20
     prefix = (e1 - s1 > 2) & (c0 == 48) & (c1 == ord("x"))
-    ident, ok_i = parse_hex(buf, s1 + 2 * prefix, e1, 8)
+    ident, ok_i = text.parse_hex(buf, s1 + 2 * prefix, e1, 8)
     ok_i &= ident <= 0x1FFFFFFF
     ext, ok_x = _flag(buf, fs[:, 2], fe[:, 2])
     remote, ok_r = _flag(buf, fs[:, 3], fe[:, 3])
     error, ok_e = _flag(buf, fs[:, 4], fe[:, 4])
-    dlc_f, ok_d = parse_decimal(buf, np.maximum(fs[:, 5], 0), np.maximum(fe[:, 5], 0))
+    dlc_f, ok_d = text.parse_decimal(buf, np.maximum(fs[:, 5], 0), np.maximum(fe[:, 5], 0))
     ok_d &= (dlc_f == np.floor(dlc_f)) & (dlc_f >= 0) & (dlc_f <= 64)
     data, nbytes, ok_b = _base64(buf, np.maximum(fs[:, 6], 0), np.maximum(fe[:, 6], 0))
     dlc = np.where(ok_d, dlc_f, 0).astype(np.int64)
@@ -235,7 +226,4 @@ def read_chunks(stream: BinaryIO, ctx: ReadContext) -> Iterator[tuple[FrameTable
     if not header.lower().startswith(b"timestamp,arbitration_id"):
         raise ctx.error("line 1", f"not a python-can CSV header ({header[:60]!r})")
     ctx.report.skipped += 1
-    blocks = TextBlocks(stream, ctx)
-    for fl in pipelined(iter(blocks), _fixed_layouts, ctx.threads):
-        yield _finish_lines(fl, ctx)
-    blocks.finish()
+    yield from _CsvReader(ctx).chunks(stream)

@@ -11,6 +11,7 @@ path). Anything else (exponents, more digits) falls back to ``float()`` for just
 from __future__ import annotations
 
 import zlib
+from abc import ABC, abstractmethod
 from collections import deque
 from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -28,6 +29,7 @@ __all__ = [
     "SPACE_SEPARATORS",
     "FixedLayouts",
     "LineGroup",
+    "LineReader",
     "TextBlocks",
     "Tokens",
     "byte_at",
@@ -749,3 +751,50 @@ def merge_slow_lines(
     locs_all = np.concatenate([locs, l2])
     order = np.argsort(locs_all, kind="stable")
     return both.take(order), locs_all[order]
+
+
+class LineReader(ABC):
+    """One text log being read: what holds over the whole file (its header, the interfaces numbered so
+    far) lives on the object; each block gets a first pass over its fixed layouts
+    (:meth:`parse_group`, on worker threads through :func:`pipelined`, touching none of that state),
+    then :meth:`finish` on the reading thread, which by default sends every other line through
+    :meth:`parse_rest`, and the frames of both come back in line order.
+    """
+
+    #: Separators of the fixed layouts tried first (None: no fixed-layout pass).
+    separators: Bool[np.ndarray, " 256"] | None = SPACE_SEPARATORS
+
+    def __init__(self, ctx: ReadContext) -> None:
+        self.ctx = ctx
+        #: lines read before the first block (a header read line by line)
+        self.lines_before = 0
+
+    def parse_group(self, group: LineGroup) -> tuple[FrameTable, Bool[np.ndarray, " m"]] | None:
+        """The frames of one fixed layout and the mask of its lines read; None: the other paths decide."""
+        return None
+
+    @abstractmethod
+    def parse_rest(
+        self, buf: UInt8[np.ndarray, " nbytes"], line_no: Int64[np.ndarray, " n"]
+    ) -> tuple[FrameTable, Int64[np.ndarray, " k"]]:
+        """Any line of the format (the general parser): frames, their line numbers, damage reported."""
+
+    def first_pass(self, buf: UInt8[np.ndarray, " nbytes"], first_line: int) -> FixedLayouts:
+        """A block's lines and the frames of its fixed layouts (runs on a worker thread)."""
+        return read_fixed_layouts(buf, first_line + self.lines_before, self.separators, self.parse_group)
+
+    def finish(self, fl: FixedLayouts) -> tuple[FrameTable, Int64[np.ndarray, " k"]]:
+        """A block after its first pass: the lines not read there through :meth:`parse_rest`."""
+        table, locs = join_by_line(fl.parts)
+        return merge_slow_lines(fl.buf, fl.starts, fl.line_no, ~fl.handled, table, locs, self.parse_rest)
+
+    def blocks(self, text: TextBlocks) -> Iterator[tuple[UInt8[np.ndarray, " nbytes"], int]]:
+        """The blocks to parse and the number of each one's first line as :class:`TextBlocks` counts it."""
+        return iter(text)
+
+    def chunks(self, stream: BinaryIO) -> Iterator[tuple[FrameTable, Int64[np.ndarray, " n"]]]:
+        """Frame tables and line numbers of the rest of ``stream``, block by block."""
+        text = TextBlocks(stream, self.ctx)
+        for fl in pipelined(self.blocks(text), self.first_pass, self.ctx.threads):
+            yield self.finish(fl)
+        text.finish()
