@@ -156,7 +156,16 @@ def test_modes_with_the_drawbar_estimate(tmp_path: Path, default_table: Path) ->
 
 
 def test_the_parser_offers_the_states_prep_accepts() -> None:
-    from jaxcvt.commands.args import STATE_CHOICES as PARSER_CHOICES
+    """``--four-wd`` / ``--pto`` offer exactly what preprocessing accepts (one tuple, ``jaxcvt.states``)."""
+    import argparse
+
+    from jaxcvt.commands.args import add_table_inputs
     from jaxcvt.prep.offline import STATE_CHOICES
 
-    assert PARSER_CHOICES == STATE_CHOICES
+    parser = argparse.ArgumentParser(exit_on_error=False)
+    add_table_inputs(parser)
+    for value in STATE_CHOICES:
+        args = parser.parse_args(["--four-wd", value, "--pto", value])
+        assert (args.four_wd, args.pto) == (value, value)
+    with pytest.raises(argparse.ArgumentError, match="invalid choice"):
+        parser.parse_args(["--four-wd", "sometimes"])

@@ -2,7 +2,7 @@
 
 Building a parser must not load the library: this module and every command module import only the
 standard library and jaxcvt's dependency-free constant modules (``jaxcvt.sim.catalog``,
-``jaxcvt.tables.dtypes``), so that ``jaxcvt --help`` and ``jaxcvt COMMAND --help`` answer at once.
+``jaxcvt.tables.dtypes``, ``jaxcvt.states``), so that ``jaxcvt --help`` and ``jaxcvt COMMAND --help`` answer at once.
 ``tests/test_cli.py`` runs every registered command's ``--help`` in a fresh interpreter and fails if
 JAX, pandas, Dask, matplotlib, SciPy, h5py, asammdf, python-can or NumPy got imported. Handlers
 import what they call inside the handler.
@@ -14,8 +14,11 @@ import argparse
 from pathlib import Path
 from typing import TypeAlias
 
+from jaxcvt.states import STATE_CHOICES
+
 __all__ = [
     "BUS_INTERFACE_HELP",
+    "FORMAT_HELP",
     "LOG_HELP",
     "PARAMS_HELP",
     "SKIP_BAD_HELP",
@@ -42,9 +45,12 @@ Subparsers: TypeAlias = "argparse._SubParsersAction[argparse.ArgumentParser]"
 Target: TypeAlias = "argparse.ArgumentParser | argparse._ArgumentGroup"
 
 LOG_HELP = "CAN log (BLF, ASC, MF4, TRC, candump, CSV, J1939 CSV; .gz too) or decoded table (CSV, Parquet)"
-#: Values of --four-wd and --pto: the parser's copy of ``jaxcvt.prep.offline.STATE_CHOICES``, which
-#: validates them (the parser must not import NumPy; tests/test_exports_pipeline.py checks they are equal).
-STATE_CHOICES = ("on", "off", "unknown")
+#: The names ``--format`` takes: the readers' ``FORMAT_NAMES`` and ``table`` (``jaxcvt.exports.TABLE_FORMAT``),
+#: written out because the parser must not import NumPy (``tests/test_cli.py`` checks that they agree).
+FORMAT_HELP = (
+    "log format, if the file name does not say it: blf, mf4, j1939csv, csv, trc, asc, candump; "
+    "table for a decoded table"
+)
 PARAMS_HELP = "parameter file (default: tables/default.toml)"
 SKIP_BAD_HELP = "count and skip damaged parts of the log"
 BUS_INTERFACE_HELP = "python-can interface: socketcan, pcan, kvaser, vector, slcan, virtual, ..."
@@ -57,7 +63,7 @@ def add_log(p: Target, help: str = LOG_HELP) -> None:
 
 def add_log_format(p: Target) -> None:
     """``--format`` of an input log (``args.fmt``), for a file whose name does not say it."""
-    p.add_argument("--format", dest="fmt", default=None, help="log format, if the file name does not say it")
+    p.add_argument("--format", dest="fmt", default=None, help=FORMAT_HELP)
 
 
 def add_params(p: Target, *, default: Path | None = None, help: str = PARAMS_HELP) -> None:

@@ -32,6 +32,7 @@ from jaxcvt.prep.resample import (
     zero_order_hold,
 )
 from jaxcvt.prep.sources import DecodedLogLike, PinMode, channel_inputs, resolve_sources
+from jaxcvt.states import STATE_CHOICES
 
 __all__ = [
     "SPARSE_RATE_HZ",
@@ -48,8 +49,6 @@ __all__ = [
 #: at 1-2 Hz was already averaged or decimated by its logger, and a 1 Hz Butterworth of 1 Hz samples
 #: would only smear (docs/prep.md, "Sparse input").
 SPARSE_RATE_HZ = 2.5
-#: What --four-wd / --pto may say where the log sends no transfer case (SPN 2796) or PTO state (SPN 3948).
-STATE_CHOICES = ("on", "off", "unknown")
 # the J1939 codes a stated state is written as: 4WD high (1) / 2WD high (0); PTO engaged (1) / none (0)
 STATE_CODES = {"transfer_case": {"on": 1.0, "off": 0.0}, "pto_state": {"on": 1.0, "off": 0.0}}
 
