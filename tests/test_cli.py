@@ -155,3 +155,16 @@ def test_parse_errors_name_the_flag(argv, flag, capsys):
         build_parser().parse_args(argv)
     assert exc.value.code == 2
     assert flag in capsys.readouterr().err
+
+
+def test_format_help_names_every_format() -> None:
+    """``--format``'s help, written out for a parser that must not import NumPy, names what it takes."""
+    import re
+
+    from jaxcvt.can.readers import FORMAT_NAMES
+    from jaxcvt.commands.args import FORMAT_HELP
+    from jaxcvt.exports import TABLE_FORMAT
+
+    named = set(re.findall(r"\b[a-z0-9]+\b", FORMAT_HELP.split(":", 1)[1].split(";")[0]))
+    assert named == set(FORMAT_NAMES)
+    assert FORMAT_HELP.split(";")[1].split()[0] == TABLE_FORMAT

@@ -15,6 +15,7 @@ from jaxcvt.can.readers import READERS, ReadReport, detect_format, read_log
 from jaxcvt.can.readers.reference import random_messages
 from jaxcvt.cli import main
 from jaxcvt.errors import LogFormatError
+from jaxcvt.exports import TABLE_SIGNATURE, open_signals
 
 REAL = {
     "css-asammdf-basics.MF4": "mf4",
@@ -102,9 +103,18 @@ def test_unrecognisable_file_lists_what_was_tried(tmp_path: Path, capsys: pytest
         read_log(junk)
     text = str(exc.value)
     assert "junk.txt" in text and all(r.signature in text for r in READERS) and "fmt=" in text
+    assert TABLE_SIGNATURE not in text  # the CAN readers alone know nothing of decoded tables
+    # what the commands try (a decoded table first, then every log format): all of it is listed
+    with pytest.raises(LogFormatError) as exc:
+        open_signals(junk)
+    assert TABLE_SIGNATURE in str(exc.value) and all(r.signature in str(exc.value) for r in READERS)
     assert main(["decode", str(junk), "--raw", "--out", str(tmp_path / "x.parquet")]) == 2
     err = capsys.readouterr().err
-    assert "--format" in err and "fmt=" not in err and "BLF (LOGG signature)" in err
+    assert "--format" in err and "fmt=" not in err and "BLF (LOGG signature)" in err and TABLE_SIGNATURE in err
+    # an unknown --format: named as the flag, with every name it takes (a decoded table's too)
+    assert main(["decode", str(junk), "--format", "xml", "--raw", "--out", str(tmp_path / "x.parquet")]) == 2
+    err = capsys.readouterr().err
+    assert "unknown --format 'xml'" in err and "fmt=" not in err and "j1939csv, table" in err
 
 
 def test_command_line_errors_name_the_flags(

@@ -7,6 +7,8 @@ Naming forms and aliases: :mod:`jaxcvt.exports.names`, docs/formats.md ("Decoded
 """
 
 from jaxcvt.exports.table import (
+    TABLE_FORMAT,
+    TABLE_SIGNATURE,
     ColumnMap,
     DecodedTable,
     is_table,
@@ -16,4 +18,14 @@ from jaxcvt.exports.table import (
     sniff_table,
 )
 
-__all__ = ["ColumnMap", "DecodedTable", "is_table", "load_column_map", "open_signals", "read_table", "sniff_table"]
+__all__ = [
+    "TABLE_FORMAT",
+    "TABLE_SIGNATURE",
+    "ColumnMap",
+    "DecodedTable",
+    "is_table",
+    "load_column_map",
+    "open_signals",
+    "read_table",
+    "sniff_table",
+]

@@ -31,7 +31,15 @@ import pandas as pd
 
 from jaxcvt import units
 from jaxcvt.can.dbc import DecodePlan
-from jaxcvt.can.decode import ENGINE_PGNS, TRANSMISSION_PGNS, DecodedLog, DecodeStats, NanCounts, SignalSeries
+from jaxcvt.can.decode import (
+    ENGINE_PGNS,
+    TRANSMISSION_PGNS,
+    DecodedLog,
+    DecodeStats,
+    NanCounts,
+    SignalSeries,
+    decode_log,
+)
 from jaxcvt.can.j1939 import (
     SPN_ACTUAL_ENGINE_PERCENT_TORQUE,
     SPN_ACTUAL_ENGINE_PERCENT_TORQUE_FRACTION,
@@ -43,6 +51,7 @@ from jaxcvt.can.j1939 import (
     SPN_NAVIGATION_BASED_VEHICLE_SPEED,
     SPN_WHEEL_BASED_VEHICLE_SPEED,
 )
+from jaxcvt.can.readers import FORMAT_NAMES, detect_format
 from jaxcvt.errors import ConfigError, LogFormatError
 from jaxcvt.exports.names import (
     CHANNELS,
@@ -58,6 +67,8 @@ from jaxcvt.exports.names import (
 )
 
 __all__ = [
+    "TABLE_FORMAT",
+    "TABLE_SIGNATURE",
     "TABLE_SUFFIXES",
     "TIME_NAMES",
     "ColumnMap",
@@ -72,6 +83,10 @@ __all__ = [
 
 #: Names of the time column (compared lower case, letters and digits only, unit removed).
 TIME_NAMES = ("time", "times", "timestamp", "timestamps", "t", "timeutc", "timestamputc", "datetime")
+#: The ``fmt`` (CLI ``--format``) that names a decoded table.
+TABLE_FORMAT = "table"
+#: What content detection looks for in a decoded table, for the error that lists what was tried.
+TABLE_SIGNATURE = "decoded table (a header with a time column and a signal column; CSV, TSV or Parquet)"
 #: Suffixes of table files (each also ``.gz``); a ``.csv`` is a table only when its header says so.
 TABLE_SUFFIXES = (".parquet", ".pq", ".csv", ".tsv", ".txt")
 #: Source address given to navigation (GNSS) quantities when ``[can] vehicle_source`` is -1 (0x1C, navigation).
@@ -696,12 +711,18 @@ def open_signals(
     header has a time column and is not a CAN log's CSV (a folder scan asks more: :func:`is_table`).
     ``columns``/``labels`` apply to tables only (a CAN log given ``columns`` is an error).
     """
-    if fmt == "table" or (fmt is None and (is_table(path) or _has_time_column(path))):
+    if fmt == TABLE_FORMAT or (fmt is None and (is_table(path) or _has_time_column(path))):
         return read_table(path, params=params, columns=columns, labels=labels)
+    if fmt is not None and fmt not in FORMAT_NAMES:
+        names = ", ".join([*FORMAT_NAMES, TABLE_FORMAT])
+        raise LogFormatError(
+            f"{path}: unknown format {fmt!r}; pass fmt= one of {names}",
+            cli_message=f"{path}: unknown --format {fmt!r}; give one of {names}",
+        )
+    if fmt is None:  # a file that is no table and whose name says nothing: the error lists both searches
+        fmt = detect_format(path, also_tried=(TABLE_SIGNATURE,))
     if columns is not None:
         raise LogFormatError(f"{path}: --columns applies to decoded tables, and this file is a CAN log")
     if labels is not None:
         raise LogFormatError(f"{path}: --labels needs a decoded table with a labels column; this file is a CAN log")
-    from jaxcvt.can.decode import decode_log
-
     return decode_log(path, dbc=dbc, params=params, skip_bad=skip_bad, fmt=fmt, report=report, progress=progress)
