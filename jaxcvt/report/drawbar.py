@@ -153,16 +153,8 @@ def write_drawbar_report(
     if error is not None:
         data["nothing_to_show"] = error
     log = str(summary.get("log", ""))
-    n, valid = data["samples"], data["valid"]
-    if n and valid < n:
-        masked = [r for r in data["mask_reasons"] if r["masks"]]
-        provenance.warn(
-            f"{n - valid:,} of {n:,} samples ({100 * (n - valid) / n:.1f} %) masked"
-            + (f"; most often: {masked[0]['reason']} ({masked[0]['samples']:,})" if masked else "")
-        )
-    prep = summary.get("prep") or {}
-    for m in prep.get("missing", []) if isinstance(prep, dict) else []:
-        provenance.warn(f"missing signal: {m}")
+    n = data["samples"]
+    provenance.warn_estimate(n, data["valid"], data["mask_reasons"], summary.get("prep") or {})
     if not data["sfc_engine_available"]:
         provenance.warn("engine SFC is not in this estimate's output (no sfc_engine column): its distribution is empty")
     if data["nothing_to_show"]:

@@ -112,6 +112,17 @@ class Provenance:
         if text not in self.warnings:
             self.warnings.append(text)
 
+    def warn_estimate(self, samples: int, valid: int, mask_rows: list[dict[str, Any]], prep: Any) -> None:
+        """The warnings every report of an estimate carries: the share of masked samples with the most
+        frequent reason (``mask_rows`` from ``report.sections.mask_reason_rows``) and each missing signal."""
+        if samples and valid < samples:
+            masked = [r for r in mask_rows if r["masks"]]
+            most = f"; most often: {masked[0]['reason']} ({masked[0]['samples']:,})" if masked else ""
+            share = 100 * (samples - valid) / samples
+            self.warn(f"{samples - valid:,} of {samples:,} samples ({share:.1f} %) masked by the estimator{most}")
+        for m in prep.get("missing", []) if isinstance(prep, dict) else []:
+            self.warn(f"missing signal: {m}")
+
     def as_json(self) -> dict[str, Any]:
         d = asdict(self)
         d["inputs"] = [asdict(i) for i in self.inputs]

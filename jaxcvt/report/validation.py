@@ -63,15 +63,7 @@ def write_validation_report(
     estimate = dict(summary.get("estimate") or {})
     rows = mask_reason_rows(estimate) if estimate else []
     n, n_valid = int(estimate.get("samples", 0) or 0), int(estimate.get("valid", 0) or 0)
-    if n and n_valid < n:
-        masked = [r for r in rows if r["masks"]]
-        provenance.warn(
-            f"{n - n_valid:,} of {n:,} samples ({100 * (n - n_valid) / n:.1f} %) masked by the estimator"
-            + (f"; most often: {masked[0]['reason']} ({masked[0]['samples']:,})" if masked else "")
-        )
-    prep = summary.get("prep") or {}
-    for m in prep.get("missing", []) if isinstance(prep, dict) else []:
-        provenance.warn(f"missing signal: {m}")
+    provenance.warn_estimate(n, n_valid, rows, summary.get("prep") or {})
     if reason:
         provenance.warn(f"nothing to compare: {reason}")
     extra = {"provenance": provenance.as_json(), "estimate": clean_json(summary), "mask_reasons": rows}
