@@ -11,7 +11,7 @@ from pathlib import Path
 import can
 import pytest
 
-from jaxcvt.can.readers import READERS, ReadReport, detect_format, read_log
+from jaxcvt.can.readers import FORMAT_NAMES, READERS, ReadReport, detect_format, read_log
 from jaxcvt.can.readers.reference import random_messages
 from jaxcvt.cli import main
 from jaxcvt.errors import LogFormatError
@@ -114,7 +114,8 @@ def test_unrecognisable_file_lists_what_was_tried(tmp_path: Path, capsys: pytest
     # an unknown --format: named as the flag, with every name it takes (a decoded table's too)
     assert main(["decode", str(junk), "--format", "xml", "--raw", "--out", str(tmp_path / "x.parquet")]) == 2
     err = capsys.readouterr().err
-    assert "unknown --format 'xml'" in err and "fmt=" not in err and "j1939csv, table" in err
+    assert "unknown --format 'xml'" in err and "fmt=" not in err
+    assert all(name in err for name in FORMAT_NAMES) and err.rstrip().endswith(", table")
 
 
 def test_command_line_errors_name_the_flags(
