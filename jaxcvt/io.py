@@ -12,13 +12,13 @@ import os
 import stat
 import tempfile
 import threading
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
-__all__ = ["atomic_path", "write_json_atomic", "write_parquet_atomic", "write_text_atomic"]
+__all__ = ["ParquetRowGroupWriter", "atomic_path", "write_json_atomic", "write_parquet_atomic", "write_text_atomic"]
 
 
 _UMASK_LOCK = threading.Lock()
@@ -95,3 +95,100 @@ def write_parquet_atomic(
     with atomic_path(path) as tmp:
         pq.write_table(table, tmp)
     return Path(path)
+
+
+class ParquetRowGroupWriter:
+    """Parquet written in row groups as rows come (bounded memory), atomically, with units and ``jaxcvt`` metadata.
+
+    ``write(columns)`` buffers equal-length arrays and writes a row group of ``row_group_rows``
+    whenever that many are buffered; ``meta`` (settable until the end) goes into the schema
+    metadata under ``jaxcvt`` with the units, as :func:`write_parquet_atomic` writes it. Use as a
+    context manager: the file appears under ``path`` only when the block ends without an error.
+    Parquet keeps the schema (with its metadata) in the footer but a writer fixes it at the start,
+    so the row groups go to a scratch file first and are copied, one at a time, into the final
+    file under the schema with ``meta``.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        columns: Sequence[str],
+        units: Mapping[str, str] | None = None,
+        *,
+        row_group_rows: int = 1 << 17,
+    ) -> None:
+        self.path = Path(path)
+        self.columns = tuple(columns)
+        self.units = dict(units or {})
+        self.row_group_rows = int(row_group_rows)
+        self.meta: dict[str, Any] = {}
+        self.rows = 0
+        self._buf: list[Mapping[str, Any]] = []
+        self._n_buf = 0
+        self._writer: Any = None
+        self._schema: Any = None
+        self._scratch_path: Path | None = None
+
+    def __enter__(self) -> ParquetRowGroupWriter:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.name}.", suffix=".rows")
+        os.close(fd)
+        self._scratch_path = Path(tmp)
+        return self
+
+    def write(self, cols: Mapping[str, Any]) -> None:
+        """Add rows (a mapping with every column; any number of rows)."""
+        n = len(cols[self.columns[0]]) if cols else 0
+        if n == 0:
+            return
+        self._buf.append(cols)
+        self._n_buf += n
+        self.rows += n
+        if self._n_buf >= self.row_group_rows:
+            self._flush()
+
+    def _flush(self, *, final: bool = False) -> None:
+        """Write the buffered rows in whole row groups (``final``: all of them, the last group shorter)."""
+        import numpy as np
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        if self._buf:
+            arrays = {c: np.concatenate([np.asarray(b[c]) for b in self._buf]) for c in self.columns}
+        elif final and self._writer is None:  # no rows at all: an empty file with the columns
+            arrays = {c: np.zeros(0) for c in self.columns}
+        else:
+            return
+        n = len(arrays[self.columns[0]])
+        cut = n if final else n - n % self.row_group_rows
+        rest = {c: a[cut:] for c, a in arrays.items()}
+        self._buf, self._n_buf = ([rest], n - cut) if n > cut else ([], 0)
+        table = pa.Table.from_pydict({c: a[:cut] for c, a in arrays.items()})
+        if self._writer is None:
+            fields = [
+                f.with_metadata({b"unit": self.units[f.name].encode()}) if f.name in self.units else f
+                for f in table.schema
+            ]
+            self._schema = pa.schema(fields)
+            assert self._scratch_path is not None
+            self._writer = pq.ParquetWriter(self._scratch_path, self._schema)
+        self._writer.write_table(table.cast(self._schema), row_group_size=self.row_group_rows)
+
+    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
+        import pyarrow.parquet as pq
+
+        assert self._scratch_path is not None
+        try:
+            if exc_type is None:
+                self._flush(final=True)
+            if self._writer is not None:
+                self._writer.close()
+            if exc_type is None:
+                meta = json.dumps({"units": self.units, **self.meta}, default=_json_default).encode()
+                schema = self._schema.with_metadata({b"jaxcvt": meta})
+                src = pq.ParquetFile(self._scratch_path)
+                with atomic_path(self.path) as tmp, pq.ParquetWriter(tmp, schema) as dst:
+                    for i in range(src.num_row_groups):
+                        dst.write_table(src.read_row_group(i).replace_schema_metadata(schema.metadata))
+        finally:
+            self._scratch_path.unlink(missing_ok=True)  # never kept, on success or error

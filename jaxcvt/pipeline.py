@@ -75,6 +75,8 @@ ESTIMATE_CHUNK = 1 << 19
 #: compiled once (:meth:`Pipeline.warm_up`), instead of one per batch.
 MIN_BUCKET = 256
 MAX_BUCKET = 1024
+#: Rows per estimate call of a streamed log (:meth:`Pipeline.stream_log`): one compiled shape for every block.
+STREAM_ESTIMATE_ROWS = 1 << 14
 
 Key = tuple[int, int]
 
@@ -125,13 +127,25 @@ def estimation_table(
 
 @dataclass
 class DrawbarResult:
-    """The estimate of one log and what each stage reported."""
+    """The estimate of one log and what each stage reported.
 
-    samples: pd.DataFrame
+    ``samples``: the estimated rows; ``None`` when they were streamed to a file
+    (:meth:`Pipeline.stream_log`), where ``valid_values`` holds what the summary prints.
+    """
+
+    samples: pd.DataFrame | None
     decode: Any
     prep: Any
     estimate: dict[str, Any]
     meta: dict[str, Any] = field(default_factory=dict)
+    valid_values: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def valid(self, column: str) -> np.ndarray:
+        """``column`` (``F_d_kN`` or ``sfc``) at the valid samples."""
+        if self.samples is not None:
+            df = self.samples
+            return df.loc[df["valid"].to_numpy(bool), column].to_numpy(np.float64)
+        return self.valid_values.get(column, np.zeros(0))
 
     def summary(self) -> dict[str, Any]:
         stats = self.decode
@@ -208,7 +222,7 @@ class PipelineStream:
     of every pulled row add up to :meth:`summary`, which equals the whole log's.
     """
 
-    def __init__(self, pipeline: Pipeline, pre: ChunkPreprocessor, *, padded: bool = False) -> None:
+    def __init__(self, pipeline: Pipeline, pre: ChunkPreprocessor, *, padded: bool | int = False) -> None:
         self.pipeline = pipeline
         self.pre = pre
         self.padded = padded
@@ -291,16 +305,17 @@ class Pipeline:
 
     # ------------------------------------------------------------------ per chunk
 
-    def estimate(self, prep: Columns, *, padded: bool = False) -> Columns:
+    def estimate(self, prep: Columns, *, padded: bool | int = False) -> Columns:
         """Estimated rows of preprocessed rows (arrays in, arrays out).
 
-        ``padded``: cut into chunks of at most :data:`MAX_BUCKET` rows, each padded to a power of two
-        (a stream's few compiled shapes); else chunks of :data:`ESTIMATE_CHUNK` rows.
+        ``padded=True``: cut into chunks of at most :data:`MAX_BUCKET` rows, each padded to a power
+        of two (a live stream's few compiled shapes); ``padded=N``: chunks of ``N`` rows, the last
+        padded (one compiled shape for a streamed log's blocks); else chunks of :data:`ESTIMATE_CHUNK`.
         """
         n = n_rows(prep)
         if n == 0:
             return empty_estimate()
-        step = MAX_BUCKET if padded else ESTIMATE_CHUNK
+        step = (MAX_BUCKET if padded is True else int(padded)) if padded else ESTIMATE_CHUNK
         if n <= step and not padded:
             return estimate_columns(prep, self.table, self.consts, dtype=self.dtype)
         parts = []
@@ -308,7 +323,7 @@ class Pipeline:
             chunk = take_rows(prep, slice(a, a + step))
             m = n_rows(chunk)
             if padded:
-                chunk = pad_columns(chunk, bucket(m))
+                chunk = pad_columns(chunk, bucket(m) if padded is True else step)
             out = estimate_columns(chunk, self.table, self.consts, dtype=self.dtype)
             parts.append(take_rows(out, slice(0, m)) if padded else out)
         return concat_columns(parts)
@@ -322,8 +337,8 @@ class Pipeline:
             estimate_columns(pad_columns(empty, size), self.table, self.consts, dtype=self.dtype)
             size *= 2
 
-    def stream(self, pre: ChunkPreprocessor, *, padded: bool = False) -> PipelineStream:
-        """The chunk interface over a preprocessor (see :class:`PipelineStream`)."""
+    def stream(self, pre: ChunkPreprocessor, *, padded: bool | int = False) -> PipelineStream:
+        """The chunk interface over a preprocessor (see :class:`PipelineStream`; ``padded``: :meth:`estimate`'s)."""
         return PipelineStream(self, pre, padded=padded)
 
     # ------------------------------------------------------------------ whole logs
@@ -387,6 +402,89 @@ class Pipeline:
             meta["table"] = columns_read.to_dict()
         df = pd.DataFrame(out, columns=list(ESTIMATE_COLUMNS))
         return DrawbarResult(df, decoded.stats, rep, summary, meta)
+
+    def stream_log(
+        self,
+        log: str | Path,
+        out: str | Path,
+        *,
+        dbc: Any = None,
+        skip_bad: bool = False,
+        gnss: Any = None,
+        fmt: str | None = None,
+        four_wd: str | None = None,
+        pto: str | None = None,
+        chunk_frames: int = 1 << 20,
+        block_s: float | None = None,
+        progress: bool = False,
+    ) -> DrawbarResult:
+        """:meth:`run_log` in bounded memory: the estimated rows go to Parquet ``out`` in row groups.
+
+        Two passes over the log: the first decodes it to count (the sources, the pinion-speed mode
+        and the input rate the whole-log path chooses from the whole log, :mod:`jaxcvt.prep.streaming`),
+        the second decodes again and streams decode -> zero-phase preprocessing -> estimate ->
+        Parquet, holding a block of rows at a time. The rows equal :meth:`run_log`'s to 1e-6 of each
+        signal's range; the summary's counts are equal. A CAN log only (a decoded table is read whole).
+        """
+        from tqdm.auto import tqdm
+
+        from jaxcvt.can.decode import Decoder
+        from jaxcvt.can.readers import ReadReport, iter_log
+        from jaxcvt.estimate import DRAWBAR_UNITS
+        from jaxcvt.io import ParquetRowGroupWriter
+        from jaxcvt.prep.streaming import BLOCK_S, StreamCensus, open_stream
+
+        census = StreamCensus()
+        decoder = Decoder(dbc, self.params.can, keep_series=False)
+        read = ReadReport()
+        name = Path(log).name
+        with tqdm(desc=f"count {name}", unit=" frames", unit_scale=True, disable=not progress) as bar:
+            for frames in iter_log(log, fmt=fmt, skip_bad=skip_bad, chunk_frames=chunk_frames, report=read):
+                census.add(decoder.feed(frames))
+                bar.update(len(frames))
+        decoded = decoder.finish()
+        census.name({k: s.name for k, s in decoded.series.items()})
+        pre = open_stream(census, self.params, gnss=gnss, four_wd=four_wd, pto=pto, block_s=block_s or BLOCK_S)
+        stream = self.stream(pre, padded=STREAM_ESTIMATE_ROWS)
+        decoder = Decoder(dbc, self.params.can, keep_series=False)
+        force: list[np.ndarray] = []
+        sfc: list[np.ndarray] = []
+
+        def keep(rows: Columns) -> Columns:
+            v = np.asarray(rows["valid"], bool)
+            if v.any():
+                force.append(rows["F_d_kN"][v])
+                sfc.append(rows["sfc"][v])
+            return rows
+
+        with ParquetRowGroupWriter(out, ESTIMATE_COLUMNS, DRAWBAR_UNITS) as writer:
+            with tqdm(desc=f"estimate {name}", unit=" frames", unit_scale=True, disable=not progress) as bar:
+                for frames in iter_log(log, fmt=fmt, skip_bad=skip_bad, chunk_frames=chunk_frames):
+                    stream.push(decoder.feed(frames))
+                    writer.write(keep(stream.pull(float(np.nanmax(frames.timestamp)))))
+                    bar.update(len(frames))
+            writer.write(keep(stream.finish()))
+            decoder.finish()
+            meta = {
+                "log": str(log),
+                "causal": False,
+                "traction_model": "brixius" if self.brixius else "eq6-fit",
+                "filter": pre.report.filter,
+                "streamed": True,
+            }
+            result = DrawbarResult(
+                None,
+                decoded.stats,
+                pre.report,
+                stream.summary(),
+                meta,
+                {
+                    "F_d_kN": np.concatenate(force) if force else np.zeros(0),
+                    "sfc": np.concatenate(sfc) if sfc else np.zeros(0),
+                },
+            )
+            writer.meta = result.summary()
+        return result
 
 
 def drawbar_from_log(

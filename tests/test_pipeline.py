@@ -130,3 +130,66 @@ def test_atomic_files_respect_the_umask(tmp_path: Path) -> None:
         assert stat.S_IMODE(p.stat().st_mode) == 0o640 and p.read_text() == "y"
     finally:
         os.umask(old)
+
+
+def test_stream_log_equals_run_log(small_setup: tuple[Params, Pipeline, Path], tmp_path: Path) -> None:
+    """Two passes, bounded memory, rows in row groups: the whole-log rows to 1e-6 of range, the same counts."""
+    import json
+
+    import pyarrow.parquet as pq
+
+    _, pipeline, log = small_setup
+    whole = pipeline.run_log(log)
+    out = tmp_path / "streamed.parquet"
+    got = pipeline.stream_log(log, out, chunk_frames=3001, block_s=7.0)
+    assert got.samples is None and got.meta["streamed"]
+    df = pq.read_table(out).to_pandas()
+    want = whole.samples
+    assert list(df.columns) == list(want.columns) and len(df) == len(want) > 1000
+    for c in want.columns:
+        a, b = df[c].to_numpy(np.float64), want[c].to_numpy(np.float64)
+        np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=c)
+        fin = np.isfinite(b)
+        if fin.any():
+            assert np.max(np.abs(a[fin] - b[fin])) <= 1e-6 * max(np.ptp(b[fin]), 1e-12), c
+    for key in ("samples", "valid", "moving", "flag_counts", "unmatched_moving"):
+        assert got.estimate[key] == whole.estimate[key], key
+    meta = json.loads(pq.read_schema(out).metadata[b"jaxcvt"])
+    assert meta["estimate"]["valid"] == whole.estimate["valid"] and meta["units"]["F_d"] == "N"
+    assert pq.read_schema(out).field("F_d").metadata[b"unit"] == b"N"
+    np.testing.assert_allclose(np.sort(got.valid("F_d_kN")), np.sort(whole.valid("F_d_kN")), rtol=1e-5, atol=1e-6)
+    assert not list(tmp_path.glob(".*"))  # no scratch file left
+
+
+def test_row_group_writer_groups_and_atomicity(tmp_path: Path) -> None:
+    import pyarrow.parquet as pq
+
+    from jaxcvt.io import ParquetRowGroupWriter
+
+    out = tmp_path / "r.parquet"
+    with ParquetRowGroupWriter(out, ("a", "b"), {"a": "s"}, row_group_rows=100) as w:
+        for i in range(7):
+            w.write({"a": np.arange(45.0) + 45 * i, "b": np.ones(45, bool)})
+        w.meta = {"n": 315}
+    f = pq.ParquetFile(out)
+    assert f.metadata.num_rows == 315 and f.num_row_groups == 4
+    np.testing.assert_array_equal(f.read().column("a").to_numpy(), np.arange(315.0))
+    with pytest.raises(RuntimeError), ParquetRowGroupWriter(tmp_path / "bad.parquet", ("a",)) as w:
+        w.write({"a": np.arange(3.0)})
+        raise RuntimeError("stop")
+    assert not (tmp_path / "bad.parquet").exists() and sorted(p.name for p in tmp_path.iterdir()) == ["r.parquet"]
+
+
+def test_drawbar_command_streams(small_setup: tuple[Params, Pipeline, Path], tmp_path: Path) -> None:
+    from jaxcvt.cli import main
+
+    params, pipeline, log = small_setup
+    toml, tables = str(params.source), str(pipeline.tables_path)
+    a, b = tmp_path / "on.parquet", tmp_path / "off.parquet"
+    assert main(["drawbar", str(log), "--params", toml, "--tables", tables, "--out", str(a), "--stream", "on"]) == 0
+    assert main(["drawbar", str(log), "--params", toml, "--tables", tables, "--out", str(b), "--stream", "off"]) == 0
+    import pyarrow.parquet as pq
+
+    ta, tb = pq.read_table(a), pq.read_table(b)
+    assert ta.num_rows == tb.num_rows and ta.column_names == tb.column_names
+    np.testing.assert_array_equal(ta.column("flags").to_numpy(), tb.column("flags").to_numpy())
