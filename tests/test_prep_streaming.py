@@ -145,3 +145,28 @@ def test_real_logs_streamed_equal_whole_log(can_data: Path, params: Params, name
     assert_same_rows(got, want)
     assert rep.samples == want_rep.samples and rep.flag_counts == want_rep.flag_counts
     assert rep.sources == want_rep.sources and rep.unfiltered_runs == want_rep.unfiltered_runs
+
+
+def _assert_raw_streams(log: Path, out: Path) -> None:
+    import pyarrow.parquet as pq
+
+    from jaxcvt.can.decode import decode_log
+    from jaxcvt.cli import main
+
+    assert main(["decode", str(log), "--raw", "--out", str(out)]) == 0
+    got = pq.read_table(out).to_pandas()
+    want = decode_log(log).to_long_frame()
+    assert len(got) == len(want) > 1000
+    for c in want.columns:
+        np.testing.assert_array_equal(got[c].to_numpy(), want[c].to_numpy(), err_msg=c)
+    assert pq.read_schema(out).field("time").metadata[b"unit"] == b"s"
+
+
+def test_decode_raw_streams_the_whole_log_rows(sim_log: Path, tmp_path: Path) -> None:
+    """``jaxcvt decode --raw`` of a CAN log streams row groups; its rows are the whole log's long frame."""
+    _assert_raw_streams(sim_log, tmp_path / "raw.parquet")
+
+
+def test_decode_raw_streams_a_real_log(can_data: Path, tmp_path: Path) -> None:
+    """The same on a real MF4 whose EC1 comes by transport protocol."""
+    _assert_raw_streams(can_data / "css-engine-off-ec1-28byte.MF4", tmp_path / "raw.parquet")
