@@ -5,4 +5,17 @@ returning its figures; the runner adds the machine description and prints one JS
 object. Ratios are always measured in one run (shared, noisy machines).
 """
 
-SUITES = ("nets", "tables", "readers", "can", "estimate", "fleet", "live", "report", "cli", "modes", "ingest")
+SUITES = (
+    "nets",
+    "tables",
+    "readers",
+    "can",
+    "estimate",
+    "fleet",
+    "live",
+    "report",
+    "cli",
+    "modes",
+    "ingest",
+    "calibrate",
+)

@@ -7,8 +7,11 @@
 4. estimate drawbar force, slip and SFC from the log alone, validate against the transducers,
    and write ``out/report.md``, the figures and the Parquet files;
 5. map the day as a one-tractor fleet (``jaxcvt map``'s code, in this process) into ``out/fleet/``;
-6. write ``out/report.html``: the validation report with the fleet section (docs/reports.md), and
-   print its path as the last line.
+6. calibrate on data with a known answer (docs/calibrate.md#a-known-answer): short training missions
+   simulated with a "true" machine, fitted by ``jaxcvt calibrate``'s code, a test mission estimated before
+   and after, into ``out/calibration/``;
+7. write ``out/report.html``: the validation report with the fleet and calibration sections
+   (docs/reports.md), and print its path as the last line.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -31,6 +35,86 @@ def _done(t0: float, what: str) -> None:
     print(f"   {what} ({time.perf_counter() - t0:.1f} s)", flush=True)
 
 
+#: The "true" machine of the demo's calibration: leakage scale 1.6, mechanical loss scale 1.3, eta_gw 0.955,
+#: precharge beta_0 +40 % (docs/calibrate.md#a-known-answer).
+TRUE_EDITS = (
+    ("vol_u1 = 1.0", "vol_u1 = 1.6"),
+    ("vol_u2 = 1.0", "vol_u2 = 1.6"),
+    ("mec_u1 = 1.0", "mec_u1 = 1.3"),
+    ("mec_u2 = 1.0", "mec_u2 = 1.3"),
+    ("eta_gw = 0.97 ", "eta_gw = 0.955 "),
+    ("beta_0 = 5063 ", "beta_0 = 7088.2 "),
+)
+
+
+def _calibration(params: Any, table_path: Path, out: Path, minutes: float, seed: int) -> tuple[dict, Any]:
+    """Step 6: simulate FT1, FD1, RT1 (training) and FT2 (test) with the true machine, fit the default
+    machine to the training missions, estimate the test mission before and after; the report section."""
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import matplotlib.pyplot as plt
+
+    from jaxcvt.analysis.report import save_figures
+    from jaxcvt.calibrate.fit import errors_at, fit, load_session
+    from jaxcvt.calibrate.outputs import calibrated_text, error_figures, fit_json, fit_markdown
+    from jaxcvt.calibrate.space import flat_prior
+    from jaxcvt.config import load_params_text
+    from jaxcvt.io import write_json_atomic, write_text_atomic
+    from jaxcvt.report import calibration_section
+    from jaxcvt.sim.run import simulate
+
+    text = params.text
+    for old, new in TRUE_EDITS:
+        text = text.replace(old, new)
+    true_params = load_params_text(text, "true machine (demo)")
+    runs = {}
+    for i, mission in enumerate(("FT1", "FD1", "RT1", "FT2")):
+        simulate(mission, true_params, out / "sim", minutes=minutes, seed=seed + 100 + i)
+        runs[mission] = (out / "sim" / f"{mission}.blf", out / "sim" / f"{mission}.wft.csv")
+    train = [load_session(*runs[m], params, table_path) for m in ("FT1", "FD1", "RT1")]
+    result = fit(train, params)
+    my = out / "my.toml"
+    doc = fit_json(result, train, params, my)
+    write_text_atomic(my, calibrated_text(result, params, [str(p) for m in ("FT1", "FD1", "RT1") for p in runs[m]]))
+    test = [load_session(*runs["FT2"], params, table_path)]
+    before = errors_at(test, params, flat_prior(params))[0]
+    after = errors_at(test, params, result.theta)[0]
+    true_err = errors_at(test, params, flat_prior(true_params))[0]
+    doc["test"] = {"mission": "FT2", "before": before, "after": after, "true": true_err}
+    write_json_atomic(out / "calibrate.json", doc)
+    write_text_atomic(out / "calibrate.md", fit_markdown(doc))
+    figures = error_figures(result)
+    save_figures(figures, out)
+    section = {
+        **doc,
+        "parameters": {k: {"before": v["prior"], "after": v["fitted"], "unit": "-"} for k, v in doc["params"].items()},
+    }
+
+    def add(page: Any) -> tuple[str, Any]:
+        try:
+            calibration_section(
+                page,
+                section,
+                figures,
+                headlines=[
+                    ("test/before/med_N", "test Med, default machine", "kN", 3),
+                    ("test/after/med_N", "test Med, calibrated", "kN", 3),
+                    ("test/after/iqr_N", "test IQR, calibrated", "kN", 3),
+                    ("test/true/iqr_N", "test IQR, true machine", "kN", 3),
+                ],
+                captions={"calibrate_residuals": "training error against speed and force, before and after the fit"},
+                heading="Calibration on a machine with a known answer",
+                key_prefix="calibration/",
+            )
+        finally:
+            for fig in figures.values():
+                plt.close(fig)
+        return "calibration", section
+
+    return doc, add
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=ROOT / "out")
@@ -39,6 +123,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--minutes", type=float, default=20.0, help="length of the simulated working day")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--no-fleet", action="store_true", help="skip step 5 (the fleet maps and their section)")
+    parser.add_argument(
+        "--no-calibration", action="store_true", help="skip step 6 (the known-answer calibration and its section)"
+    )
+    parser.add_argument(
+        "--calibration-minutes", type=float, default=2.0, help="length of each calibration mission (step 6)"
+    )
     args = parser.parse_args(argv)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
@@ -107,11 +197,25 @@ def main(argv: list[str] | None = None) -> int:
                 lambda page: fleet_section(page, out / "fleet", heading="Fleet maps of the day", key_prefix="fleet/")
             )
 
+        calibration = None
+        if not args.no_calibration:
+            t0 = _stage("6. calibration on a machine with a known answer (docs/calibrate.md#a-known-answer)")
+            calibration, add = _calibration(
+                params, table_path, out / "calibration", args.calibration_minutes, args.seed
+            )
+            extra.append(add)
+            tests = calibration["test"]
+            _done(
+                t0,
+                f"test mission FT2: Med {tests['before']['med_N'] / 1e3:+.3f} kN with the default machine, "
+                f"{tests['after']['med_N'] / 1e3:+.3f} kN calibrated",
+            )
+
         from jaxcvt.report import Provenance, write_validation_report
         from jaxcvt.report.provenance import table_info
         from jaxcvt.report.sections import table_check_warnings
 
-        t0 = _stage("6. the HTML report")
+        t0 = _stage("7. the HTML report")
         prov = Provenance.from_params(
             "validation",
             params,
@@ -135,6 +239,7 @@ def main(argv: list[str] | None = None) -> int:
         "tables_checks_passed": checks_ok,
         "valid_share_of_moving": result.estimate["valid_share_of_moving"],
         "validation": j,
+        "calibration": calibration,
         "wall_s": time.perf_counter() - t_start,
     }
     (out / "demo_summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")

@@ -70,7 +70,7 @@ def test_jacobian_matches_central_differences(setup_and_params) -> None:
     samples = _samples(setup, params, limited=False, seed=3)
     theta = setup.prior
     space = free_space(params, list(FLAT_KEYS))
-    F, J, bits = jacobian(setup, theta, jnp.asarray(space.A), samples)
+    F, J, bits, _lam = jacobian(setup, theta, jnp.asarray(space.A), samples)
     F, J, bits = np.asarray(F), np.asarray(J), np.asarray(bits)
     assert np.all((bits & (flags.MASKING_TABLE_BITS | (1 << 20))) == 0), bits
     assert np.all(np.isfinite(F)) and np.all(np.abs(F) > 100.0)
@@ -96,6 +96,6 @@ def test_jacobian_is_finite_at_limited_points(setup_and_params) -> None:
     setup, params = setup_and_params
     samples = _samples(setup, params, limited=True, seed=5)
     space = free_space(params)
-    F, J, bits = (np.asarray(a) for a in jacobian(setup, setup.prior, jnp.asarray(space.A), samples))
+    F, J, bits, _lam = (np.asarray(a) for a in jacobian(setup, setup.prior, jnp.asarray(space.A), samples))
     assert np.all((bits & flags.LIMIT_BITS) != 0)
     assert np.all(np.isfinite(F)) and np.all(np.isfinite(J))

@@ -227,16 +227,16 @@ def forces(setup: CalSetup, theta: Float[Array, " P"], samples: CalSample) -> Sa
 @jax.jit
 def jacobian(
     setup: CalSetup, theta: Float[Array, " P"], A: Float[Array, "P n"], samples: CalSample
-) -> tuple[Float[Array, " N"], Float[Array, "N n"], Int[Array, " N"]]:
-    """Forces, their exact Jacobian in the free parameters (``theta = prior + A (x - x0)``, jacfwd), bits."""
+) -> tuple[Float[Array, " N"], Float[Array, "N n"], Int[Array, " N"], Float[Array, " N"]]:
+    """Forces, their exact Jacobian in the free parameters (``theta = prior + A (x - x0)``, jacfwd), bits, lam*."""
 
-    def per_sample(s: CalSample) -> tuple[Scalar, Float[Array, " n"], Int[Array, ""]]:
-        def f(dx: Float[Array, " n"]) -> tuple[Scalar, tuple[Scalar, Int[Array, ""]]]:
+    def per_sample(s: CalSample) -> tuple[Scalar, Float[Array, " n"], Int[Array, ""], Scalar]:
+        def f(dx: Float[Array, " n"]) -> tuple[Scalar, tuple[Scalar, Int[Array, ""], Scalar]]:
             res = force_point(setup, theta + A @ dx, s)
-            return res.F_d, (res.F_d, res.bits)
+            return res.F_d, (res.F_d, res.bits, res.lam)
 
-        J, (F, bits) = jax.jacfwd(f, has_aux=True)(jnp.zeros(A.shape[1], theta.dtype))
-        return F, J, bits
+        J, (F, bits, lam) = jax.jacfwd(f, has_aux=True)(jnp.zeros(A.shape[1], theta.dtype))
+        return F, J, bits, lam
 
     return jax.vmap(per_sample)(samples)
 
@@ -247,7 +247,7 @@ def make_setup(
     *,
     dtype: jnp.dtype = jnp.float64,
     toll: float = 1e-13,
-    max_iter: int = 400,
+    max_iter: int = 100,
 ) -> CalSetup:
     """The prior of ``params`` as a :class:`CalSetup`: the direct solver at a tight tolerance (the FD-grade
     primal that the implicit derivatives assume), the Eq. (5)-(7) constants and the stages' lam ranges."""

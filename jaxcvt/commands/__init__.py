@@ -19,4 +19,5 @@ COMMAND_MODULES = (
     "jaxcvt.commands.modes",
     "jaxcvt.commands.live",
     "jaxcvt.commands.replay",
+    "jaxcvt.commands.calibrate",
 )
