@@ -42,7 +42,17 @@ from jaxcvt.transmission.model import Model, PointState, make_model, scale_effic
 
 from .space import IDX, flat_prior
 
-__all__ = ["CalSample", "CalSetup", "SampleResult", "force_point", "forces", "jacobian", "make_setup"]
+__all__ = [
+    "NEAR_LIMIT",
+    "NO_ROOT",
+    "CalSample",
+    "CalSetup",
+    "SampleResult",
+    "force_point",
+    "forces",
+    "jacobian",
+    "make_setup",
+]
 
 Scalar = Float[Array, ""]
 
@@ -86,10 +96,14 @@ class SampleResult(NamedTuple):
     F_d: Scalar
     lam: Scalar
     T_pin: Scalar
-    bits: Int[Array, ""]  # the solution's limit bits at lam*, the estimate's Eq. (5)-(7) bits, 1<<20: no root
+    bits: Int[Array, ""]  # the solution's limit bits at lam*, the estimate's Eq. (5)-(7) bits, NO_ROOT, NEAR_LIMIT
 
 
 NO_ROOT = 1 << 20
+#: A sample whose solution lies within :data:`LIMIT_MARGIN` of a limit (pressure, unit speed, pinion torque):
+#: left out of the fit, because the machine being fitted may be on that limit where the model is not.
+NEAR_LIMIT = 1 << 21
+LIMIT_MARGIN = 0.95
 
 
 def _model_at(setup: CalSetup, theta: Float[Array, " P"]) -> Model:
@@ -214,7 +228,14 @@ def force_point(setup: CalSetup, theta: Float[Array, " P"], s: CalSample) -> Sam
     )
     nan = jnp.asarray(jnp.nan, T_ice.dtype)
     F_d, _slip, _sfc, eq_bits = drawbar_point(consts, st.T_pin, omega_pin_meas, s.V_th, s.V_grd, s.four_wd, nan, nan)
-    bits = st.limits | eq_bits | jnp.where(no_root, NO_ROOT, 0)
+    m = setup.model
+    near = (
+        (jnp.abs(st.p) > LIMIT_MARGIN * m.p_max)
+        | (jnp.abs(st.omega_u1) > LIMIT_MARGIN * m.omega_u1_max)
+        | (jnp.abs(st.omega_u2) > LIMIT_MARGIN * m.omega_u2_max)
+        | (jnp.abs(st.T_pin) > LIMIT_MARGIN * m.T_pin_max)
+    )
+    bits = st.limits | eq_bits | jnp.where(no_root, NO_ROOT, 0) | jnp.where(near, NEAR_LIMIT, 0)
     return SampleResult(F_d, lam, st.T_pin, bits.astype(jnp.int32))
 
 

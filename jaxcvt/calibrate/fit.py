@@ -32,8 +32,9 @@ from jaxcvt.config import Params
 from jaxcvt.errors import JaxcvtError
 from jaxcvt.prep import lowpass_zero_phase
 from jaxcvt.prep.channels import Flag
+from jaxcvt.transmission.flags import FLAG_LOW_SPEED, FLAG_NOT_FINITE, FLAG_SLIP_OUT_OF_DOMAIN
 
-from .diff import BAD_BITS, NO_ROOT, CalSample, CalSetup, jacobian, make_setup
+from .diff import BAD_BITS, NEAR_LIMIT, NO_ROOT, CalSample, CalSetup, jacobian, make_setup
 from .space import FreeSpace, free_space
 
 __all__ = [
@@ -58,8 +59,9 @@ BLOCK = 60
 F_SCALE_N = 1000.0
 #: Samples per device call of the Jacobian (bounded memory).
 CHUNK = 2048
-#: Estimator bits that leave a sample out of the fit (the table's masking bits are judged again at lam*).
-_UNUSABLE = BAD_BITS | NO_ROOT | (1 << 14) | (1 << 18) | (1 << 19)
+#: Bits that leave a sample out of the fit: the solution's masking bits at lam* (judged again at every
+#: evaluation), no root, near a limit, and the estimate's own (low speed, slip outside Eq. 6, not finite).
+_UNUSABLE = BAD_BITS | NO_ROOT | NEAR_LIMIT | FLAG_LOW_SPEED | FLAG_SLIP_OUT_OF_DOMAIN | FLAG_NOT_FINITE
 
 
 class CalibrationError(JaxcvtError):
