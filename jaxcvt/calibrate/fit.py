@@ -122,6 +122,8 @@ def load_session(
     table = estimation_table(table_path, params)
     result = drawbar_from_log(log, params, table, **(estimate_kwargs or {}))
     df = result.samples
+    if df is None:  # only a streamed run has no frame; drawbar_from_log always returns one
+        raise CalibrationError(f"{log}: the estimate returned no samples")
     t = df["time"].to_numpy(np.float64)
     tw = wft["time"].to_numpy(np.float64)
     if t.size < 2 or tw[-1] < t[0] or tw[0] > t[-1]:
@@ -131,7 +133,7 @@ def load_session(
             "give the measured file that was recorded with this log (the n-th --measured belongs to the n-th log)"
         )
     fs = 1.0 / float(np.median(np.diff(t)))
-    four_wd = np.interp(tw, t, df["four_wd"].to_numpy(dtype=float)) > 0.5
+    four_wd = np.asarray(np.interp(tw, t, df["four_wd"].to_numpy(dtype=float)) > 0.5)
     wheel = {c: wft[c].to_numpy(np.float64) for c in ("F_x_FL", "F_x_FR", "F_x_RL", "F_x_RR")}
     F_raw = measured_drawbar_force(wheel["F_x_FL"], wheel["F_x_FR"], wheel["F_x_RL"], wheel["F_x_RR"], four_wd)
     F_meas = lowpass_zero_phase(np.interp(t, tw, F_raw, left=np.nan, right=np.nan), fs, 1.0)
