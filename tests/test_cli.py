@@ -168,3 +168,32 @@ def test_format_help_names_every_format() -> None:
     named = set(re.findall(r"\b[a-z0-9]+\b", FORMAT_HELP.split(":", 1)[1].split(";")[0]))
     assert named == set(FORMAT_NAMES)
     assert FORMAT_HELP.split(";")[1].split()[0] == TABLE_FORMAT
+
+
+def test_readme_commands_exist_and_their_flags_parse() -> None:
+    """Every command of the README's command table is registered, with the options the table shows."""
+    import re
+    import shlex
+
+    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    table = readme.split("| command | what it does | docs |", 1)[1].split("\n\n", 1)[0]
+    usages = [u for row in table.splitlines()[2:] for u in re.findall(r"`(jaxcvt [^`]*)`", row.split("|")[1])]
+    assert len(usages) >= 12
+    parser = build_parser()
+
+    def sub_parser(path: tuple[str, ...]) -> argparse.ArgumentParser:
+        sub = parser
+        for name in path:
+            sub = next(a.choices[name] for a in sub._actions if isinstance(a, argparse._SubParsersAction))
+        return sub
+
+    for usage in usages:
+        words = [w.strip("[]") for w in shlex.split(usage)[1:]]
+        if "/" in words:  # "tables build / check / info": each sub-command
+            assert all((words[0], w) in COMMAND_PATHS for w in words[1:] if w != "/"), usage
+            continue
+        path = (words[0], words[1]) if len(words) > 1 and (words[0], words[1]) in COMMAND_PATHS else (words[0],)
+        assert path in COMMAND_PATHS, usage
+        options = sub_parser(path)._option_string_actions
+        missing = [w for w in words if w.startswith("--") and w not in options]
+        assert not missing, f"{usage}: {missing}"

@@ -73,3 +73,33 @@ def test_causal_flag_reaches_prep(can_data: Path, tmp_path: Path, capsys: pytest
     assert "causal" in printed and "zero-phase" not in printed
     meta = json.loads(pq.read_table(out).schema.metadata[b"jaxcvt"])
     assert meta["prep"]["causal"] is True
+
+
+def test_causal_output_is_causal(can_data: Path, tmp_path: Path) -> None:
+    """Every row ``decode --causal`` writes depends on the log up to its time only: the rows of the log's
+    first half are the rows of the whole log at those times. The zero-phase output (no ``--causal``)
+    is not, which shows the comparison can tell."""
+    log = can_data / "jd5055e-highRPM2.csv"
+    lines = log.read_bytes().splitlines(keepends=True)
+    half = tmp_path / "half.csv"
+    half.write_bytes(b"".join(lines[: len(lines) // 2]))
+    rows = {}
+    for name, path in (("whole", log), ("half", half)):
+        for causal in (True, False):
+            out = tmp_path / f"{name}-{causal}.parquet"
+            assert main(["decode", str(path), "--out", str(out), *(["--causal"] if causal else [])]) == 0
+            rows[name, causal] = pq.read_table(out).to_pandas()
+    for causal in (True, False):
+        whole, first = rows["whole", causal], rows["half", causal]
+        both = first.merge(whole, on="time", suffixes=("_half", "_whole"))
+        assert len(both) == len(first) > 1000 and len(whole) > 2 * len(first)
+        columns = [c for c in first.columns if c != "time" and np.issubdtype(first[c].dtype, np.number)]
+        assert {"omega_ice", "T_ice", "V_th", "flags"} <= set(columns)
+        differ = {
+            c: int((~np.isclose(both[f"{c}_half"], both[f"{c}_whole"], rtol=0, atol=0, equal_nan=True)).sum())
+            for c in columns
+        }
+        if causal:
+            assert not any(differ.values()), differ
+        else:
+            assert differ["omega_ice"] > 100 and differ["T_ice"] > 100, differ
