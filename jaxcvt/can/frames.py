@@ -109,6 +109,36 @@ class FrameTable:
         )
 
     @classmethod
+    def data_frames(
+        cls,
+        *,
+        timestamp: np.ndarray,
+        arbitration_id: np.ndarray,
+        is_extended: np.ndarray,
+        dlc: np.ndarray,
+        length: np.ndarray,
+        data: np.ndarray,
+        channel: np.ndarray,
+        is_rx: np.ndarray,
+    ) -> FrameTable:
+        """Classic data frames (no error, remote or FD frame), each column in its dtype: what a reader's
+        fixed-layout path yields."""
+        n = len(timestamp)
+        return cls(
+            timestamp=np.asarray(timestamp, np.float64),
+            arbitration_id=np.asarray(arbitration_id, np.uint32),
+            is_extended=np.asarray(is_extended, np.bool_),
+            dlc=np.asarray(dlc, np.uint8),
+            length=np.asarray(length, np.uint8),
+            data=np.asarray(data, np.uint8),
+            channel=np.asarray(channel, np.int16),
+            is_error=np.zeros(n, np.bool_),
+            is_remote=np.zeros(n, np.bool_),
+            is_fd=np.zeros(n, np.bool_),
+            is_rx=np.asarray(is_rx, np.bool_),
+        )
+
+    @classmethod
     def from_columns(cls, width: int | None = None, **columns: Sequence | np.ndarray) -> FrameTable:
         """Build from column arrays; missing flag columns default (False, channel -1, is_rx True, length = dlc)."""
         n = len(columns["timestamp"])

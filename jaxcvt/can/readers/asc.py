@@ -33,7 +33,7 @@ from jaxtyping import Bool, Int64
 from ..frames import FD_DLC_TO_LENGTH, FD_LENGTH_TO_DLC, FrameTable
 from . import text
 from .base import ReadContext
-from .text import HEX_LUT, SPACE_SEPARATORS, FixedLayouts, LineGroup, LineReader, TextBlocks
+from .text import HEX_LUT, SPACE_SEPARATORS, LineGroup, LineReader, TextBlocks
 
 __all__ = ["looks_like", "read_chunks"]
 
@@ -404,7 +404,7 @@ class _CanoeColumns:
             self.shaped[rows[~good]] = False
             rows, t, ext, ident = rows[good], t[good], ext[good], ident[good]
         data = np.where(self.active[rows], (self.hi[rows] << 4) | self.lo[rows], 0).astype(np.uint8)
-        table = FrameTable(
+        table = FrameTable.data_frames(
             timestamp=t,
             arbitration_id=ident.astype(np.uint32),
             is_extended=ext,
@@ -412,9 +412,6 @@ class _CanoeColumns:
             length=self.nbytes[rows].astype(np.uint8),
             data=data,
             channel=(self.c1[rows].astype(np.int16) - 48),
-            is_error=np.zeros(rows.size, bool),
-            is_remote=np.zeros(rows.size, bool),
-            is_fd=np.zeros(rows.size, bool),
             is_rx=self.rx[rows],
         )
         return table, self.line_no[rows]
@@ -461,7 +458,7 @@ def _parse_group(g: LineGroup) -> tuple[FrameTable, Bool[np.ndarray, " m"]] | No
         ok &= ~wanted | ((hi != 255) & (lo != 255))
         data[:, j] = np.where(wanted, (hi << 4) | lo, 0)
     rows = np.flatnonzero(ok)
-    table = FrameTable(
+    table = FrameTable.data_frames(
         timestamp=ts[rows],
         arbitration_id=ident[rows].astype(np.uint32),
         is_extended=ext[rows],
@@ -469,9 +466,6 @@ def _parse_group(g: LineGroup) -> tuple[FrameTable, Bool[np.ndarray, " m"]] | No
         length=nbytes[rows].astype(np.uint8),
         data=data[rows],
         channel=chan[rows].astype(np.int16),
-        is_error=np.zeros(rows.size, bool),
-        is_remote=np.zeros(rows.size, bool),
-        is_fd=np.zeros(rows.size, bool),
         is_rx=is_rx[rows],
     )
     return table, ok
@@ -513,17 +507,11 @@ class _AscReader(LineReader):
         if first_block and pending:
             yield np.frombuffer(pending, np.uint8), line_no
 
-    def finish(self, fl: FixedLayouts) -> tuple[FrameTable, Int64[np.ndarray, " k"]]:
-        """Other plain classic frames through the fast path, every other line through the general one."""
-        handled = fl.handled.copy()
-        parts = list(fl.parts)
-        if self.hdr.is_hex:
-            rest = np.flatnonzero(~handled)
-            fast = _CanoeColumns(fl.buf, fl.starts[rest], fl.ends[rest], fl.line_no[rest])
-            parts.append(fast.table())
-            handled[rest[fast.shaped]] = True
-        table, locs = text.join_by_line(parts)
-        return text.merge_slow_lines(fl.buf, fl.starts, fl.line_no, ~handled, table, locs, self.parse_rest)
+    def fast_path(
+        self, buf: np.ndarray, starts: np.ndarray, ends: np.ndarray, line_no: np.ndarray
+    ) -> _CanoeColumns | None:
+        """Plain classic frames in CANoe's columns (base hex only)."""
+        return _CanoeColumns(buf, starts, ends, line_no) if self.hdr.is_hex else None
 
 
 def read_chunks(stream: BinaryIO, ctx: ReadContext) -> Iterator[tuple[FrameTable, Int64[np.ndarray, " n"]]]:

@@ -299,9 +299,18 @@ class _DashLLines:
 
     REASONS = ("", "bad timestamp", "bad identifier", "impossible DLC or bad data", "data is not hex")
 
-    def __init__(self, buf: np.ndarray, starts: np.ndarray, ends: np.ndarray, line_no: np.ndarray) -> None:
+    def __init__(
+        self,
+        buf: np.ndarray,
+        starts: np.ndarray,
+        ends: np.ndarray,
+        line_no: np.ndarray,
+        ctx: ReadContext,
+        chans: ChannelMap,
+    ) -> None:
         self.buf = buf
         self.line_no = line_no
+        self.ctx, self.chans = ctx, chans
         #: per shaped line: 0, or the first reason it fails for (an index into REASONS)
         self.why: Int64[np.ndarray, " m"] = np.zeros(0, np.int64)
         self._shape(starts, ends)
@@ -396,8 +405,9 @@ class _DashLLines:
             bad_r[rr[~vok]] = True
             self._fail(bad_r, 3)
 
-    def table(self, ctx: ReadContext, chans: ChannelMap) -> tuple[FrameTable, Int64[np.ndarray, " k"]]:
+    def table(self) -> tuple[FrameTable, Int64[np.ndarray, " k"]]:
         """The frames of the good lines (error frames as python-can makes them); bad lines reported."""
+        ctx, chans = self.ctx, self.chans
         if self.rows.size == 0:
             return FrameTable.empty(), np.zeros(0, np.int64)
         bad = np.flatnonzero(self.why != 0)
@@ -470,7 +480,7 @@ def _parse_group(g: LineGroup) -> tuple[FrameTable, Bool[np.ndarray, " m"]] | No
     names = np.zeros((rows.size, _NAME_WIDTH), np.uint8)
     names[:, : g.width(1)] = np.stack(g.field(1), axis=1)[rows]
     g.extra = np.ascontiguousarray(names).view(f"S{_NAME_WIDTH}").reshape(-1)
-    table = FrameTable(
+    table = FrameTable.data_frames(
         timestamp=ts[rows],
         arbitration_id=ident[rows].astype(np.uint32),
         is_extended=np.full(rows.size, extended),
@@ -479,9 +489,6 @@ def _parse_group(g: LineGroup) -> tuple[FrameTable, Bool[np.ndarray, " m"]] | No
         data=data[rows],
         # numbered on the reading thread from the names in g.extra: the numbers are shared state
         channel=np.zeros(rows.size, np.int16),
-        is_error=np.zeros(rows.size, bool),
-        is_remote=np.zeros(rows.size, bool),
-        is_fd=np.zeros(rows.size, bool),
         is_rx=is_rx[rows],
     )
     return table, ok
@@ -490,6 +497,8 @@ def _parse_group(g: LineGroup) -> tuple[FrameTable, Bool[np.ndarray, " m"]] | No
 class _CandumpReader(LineReader):
     """A candump log: the interfaces numbered over the whole file (:class:`ChannelMap`); per block the
     fixed layouts, other ``-L`` lines through :class:`_DashLLines`, the rest through :class:`_GeneralLines`."""
+
+    blank_lines_to_rest = False  # the general parser passes over them: no need to send them
 
     def __init__(self, ctx: ReadContext) -> None:
         super().__init__(ctx)
@@ -503,18 +512,14 @@ class _CandumpReader(LineReader):
     ) -> tuple[FrameTable, Int64[np.ndarray, " k"]]:
         return _GeneralLines(buf, line_no).table(self.ctx, self.chans)
 
+    def fast_path(self, buf: np.ndarray, starts: np.ndarray, ends: np.ndarray, line_no: np.ndarray) -> _DashLLines:
+        return _DashLLines(buf, starts, ends, line_no, self.ctx, self.chans)
+
     def finish(self, fl: FixedLayouts) -> tuple[FrameTable, Int64[np.ndarray, " k"]]:
-        """The fixed layouts' interfaces numbered (here: the numbers are shared state), other ``-L``
-        lines through the fast path, everything else through the general parser, in line order."""
+        """The fixed layouts' interfaces numbered here (the numbers are shared state), then the rest."""
         for (table, _), names in zip(fl.parts, fl.extras, strict=True):
             table.channel[:] = self.chans.map(cast(np.ndarray, names))  # _parse_group put the names there
-        handled = fl.handled.copy()
-        rest = np.flatnonzero(~handled)
-        fast = _DashLLines(fl.buf, fl.starts[rest], fl.ends[rest], fl.line_no[rest])
-        handled[rest[fast.shaped]] = True
-        table, locs = text.join_by_line([*fl.parts, fast.table(self.ctx, self.chans)])
-        blank = fl.ends == fl.starts
-        return text.merge_slow_lines(fl.buf, fl.starts, fl.line_no, ~handled & ~blank, table, locs, self.parse_rest)
+        return super().finish(fl)
 
 
 def read_chunks(stream: BinaryIO, ctx: ReadContext) -> Iterator[tuple[FrameTable, Int64[np.ndarray, " n"]]]:

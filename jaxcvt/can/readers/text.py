@@ -15,7 +15,7 @@ from abc import ABC, abstractmethod
 from collections import deque
 from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
-from typing import BinaryIO
+from typing import BinaryIO, Protocol
 
 import numpy as np
 from jaxtyping import Bool, Float64, Int64, UInt8, UInt64
@@ -27,6 +27,7 @@ __all__ = [
     "COMMA_SEPARATORS",
     "HEX_LUT",
     "SPACE_SEPARATORS",
+    "FastPath",
     "FixedLayouts",
     "LineGroup",
     "LineReader",
@@ -753,6 +754,15 @@ def merge_slow_lines(
     return both.take(order), locs_all[order]
 
 
+class FastPath(Protocol):
+    """A cheaper parser of a format's common lines (``LineReader.fast_path``): ``shaped`` marks the lines
+    it handled (parsed or reported bad), valid once :meth:`table` has run; the others go to ``parse_rest``."""
+
+    shaped: Bool[np.ndarray, " n"]
+
+    def table(self) -> tuple[FrameTable, Int64[np.ndarray, " k"]]: ...
+
+
 class LineReader(ABC):
     """One text log being read: what holds over the whole file (its header, the interfaces numbered so
     far) lives on the object; each block gets a first pass over its fixed layouts
@@ -763,6 +773,8 @@ class LineReader(ABC):
 
     #: Separators of the fixed layouts tried first (None: no fixed-layout pass).
     separators: Bool[np.ndarray, " 256"] | None = SPACE_SEPARATORS
+    #: Whether blank lines go to :meth:`parse_rest` (a format that counts them) or are passed over.
+    blank_lines_to_rest = True
 
     def __init__(self, ctx: ReadContext) -> None:
         self.ctx = ctx
@@ -783,10 +795,29 @@ class LineReader(ABC):
         """A block's lines and the frames of its fixed layouts (runs on a worker thread)."""
         return read_fixed_layouts(buf, first_line + self.lines_before, self.separators, self.parse_group)
 
+    def fast_path(
+        self,
+        buf: UInt8[np.ndarray, " nbytes"],
+        starts: Int64[np.ndarray, " n"],
+        ends: Int64[np.ndarray, " n"],
+        line_no: Int64[np.ndarray, " n"],
+    ) -> FastPath | None:
+        """The format's fast path over the lines the fixed layouts left (None: there is none)."""
+        return None
+
     def finish(self, fl: FixedLayouts) -> tuple[FrameTable, Int64[np.ndarray, " k"]]:
-        """A block after its first pass: the lines not read there through :meth:`parse_rest`."""
-        table, locs = join_by_line(fl.parts)
-        return merge_slow_lines(fl.buf, fl.starts, fl.line_no, ~fl.handled, table, locs, self.parse_rest)
+        """A block after its first pass: the lines left through :meth:`fast_path`, the rest through
+        :meth:`parse_rest`, all in line order."""
+        handled = fl.handled.copy()
+        parts = list(fl.parts)
+        rest = np.flatnonzero(~handled)
+        fast = self.fast_path(fl.buf, fl.starts[rest], fl.ends[rest], fl.line_no[rest])
+        if fast is not None:
+            parts.append(fast.table())  # first: it may give lines back to parse_rest
+            handled[rest[fast.shaped]] = True
+        table, locs = join_by_line(parts)
+        left = ~handled if self.blank_lines_to_rest else ~handled & (fl.ends > fl.starts)
+        return merge_slow_lines(fl.buf, fl.starts, fl.line_no, left, table, locs, self.parse_rest)
 
     def blocks(self, text: TextBlocks) -> Iterator[tuple[UInt8[np.ndarray, " nbytes"], int]]:
         """The blocks to parse and the number of each one's first line as :class:`TextBlocks` counts it."""

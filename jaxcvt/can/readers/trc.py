@@ -301,7 +301,7 @@ def _parse_group(g: LineGroup, hdr: TrcHeader) -> tuple[FrameTable, Bool[np.ndar
         ok &= ~wanted | ((hi != 255) & (lo != 255))
         data[:, j] = np.where(wanted, (hi << 4) | lo, 0)
     rows = np.flatnonzero(ok)
-    table = FrameTable(
+    table = FrameTable.data_frames(
         timestamp=t_ms[rows] / 1000.0 + hdr.start_time,
         arbitration_id=ident[rows].astype(np.uint32),
         is_extended=np.full(rows.size, g.width(k_i) > 4),  # python-can's rule
@@ -309,9 +309,6 @@ def _parse_group(g: LineGroup, hdr: TrcHeader) -> tuple[FrameTable, Bool[np.ndar
         length=n_data[rows].astype(np.uint8),
         data=data[rows],
         channel=channel[rows],
-        is_error=np.zeros(rows.size, bool),
-        is_remote=np.zeros(rows.size, bool),
-        is_fd=np.zeros(rows.size, bool),
         is_rx=is_rx[rows],
     )
     return table, ok
