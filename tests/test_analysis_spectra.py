@@ -34,16 +34,16 @@ def test_astm_e1049_section_5_4_4_example():
 def test_vectorised_reversals_match_the_library(values):
     x = np.asarray(values, dtype=float)
     _, ours = reversals(x)
+    # the library needs two samples; fewer are their own reversals (ASTM: both ends are reversals)
     theirs = np.array([v for _, v in rainflow.reversals(x)], dtype=float) if x.size >= 2 else x
-    if x.size >= 2:
-        assert np.array_equal(ours, theirs)
-        # counting on our reversals equals the library counting the raw signal
-        lib = {float(r): float(c) for r, c in rainflow.count_cycles(x)}
-        mine = count_cycles(x, min_range_fraction=0.0)
-        agg: dict[float, float] = {}
-        for r, c in zip(mine.range, mine.count, strict=True):
-            agg[float(r)] = agg.get(float(r), 0.0) + float(c)
-        assert agg == lib
+    assert np.array_equal(ours, theirs)
+    # counting on our reversals equals the library counting the raw signal (no cycle in under two samples)
+    lib = {float(r): float(c) for r, c in rainflow.count_cycles(x)} if x.size >= 2 else {}
+    mine = count_cycles(x, min_range_fraction=0.0)
+    agg: dict[float, float] = {}
+    for r, c in zip(mine.range, mine.count, strict=True):
+        agg[float(r)] = agg.get(float(r), 0.0) + float(c)
+    assert agg == lib
 
 
 def test_reversals_reject_nan():

@@ -7,8 +7,8 @@ independently here too (low-passed like the measurement: 4th order, 1 Hz, zero-p
 
 The time-domain bounds of docs/estimate.md#accuracy-on-simulated-logs (|Med| <= max(1 kN, 2 %),
 IQR <= max(1 kN, 5 %), >= 80 % of the moving samples valid) hold on every mission. The load-spectrum
-bounds (AC 0.97-1.03, NRMSE <= 0.05) do not all hold yet, and the bounds below pin what is measured so
-that a regression shows:
+bounds (AC 0.97-1.03, NRMSE <= 0.05) do not all hold yet: the bounds in PINNED pin what is measured so
+that a regression shows, and each unmet bound is a strict xfail beside them:
 RT2's launches and stops at 0.5-3 km/h (F = P/V at low speed) add about 8 % more cycles to the
 model (AC ~1.08, also on 10-minute runs), and a few-minute FD2 record has about 60 cycles over
 64 level bins, so its NRMSE is counting noise (0.25 in 3 min, 0.13 in 10 min).
@@ -17,7 +17,9 @@ model (AC ~1.08, also on 10-minute runs), and a few-minute FD2 record has about 
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -33,54 +35,58 @@ def _lowpass(x: np.ndarray) -> np.ndarray:
     return sps.sosfiltfilt(sos, x)
 
 
-@pytest.mark.parametrize(
-    ("mission", "minutes", "seed", "ac_range", "nrmse_max"),
-    [
-        ("RT2", 4.0, 11, (0.97, 1.12), 0.05),
-        ("FD2", 3.0, 12, (0.97, 1.03), 0.30),
-        ("FT1", 3.0, 13, (0.97, 1.03), 0.10),
-    ],
-)
-def test_simulated_log_recovers_the_true_force(mission, minutes, seed, ac_range, nrmse_max, tmp_path, default_table):
-    sim = tmp_path / "sim"
-    assert (
-        main(
-            [
-                "simulate",
-                "--mission",
-                mission,
-                "--minutes",
-                str(minutes),
-                "--seed",
-                str(seed),
-                "--format",
-                "blf",
-                "--out",
-                str(sim),
-            ]
-        )
-        == 0
-    )
-    log = sim / f"{mission}.blf"
-    out = tmp_path / "val"
-    assert (
-        main(
-            [
-                "validate",
-                str(log),
-                "--tables",
-                str(default_table),
-                "--measured",
-                str(sim / f"{mission}.wft.csv"),
-                "--out",
-                str(out),
-                "--bootstrap",
-                "300",
-            ]
-        )
-        == 0
-    )
-    rep = json.loads((out / "report.json").read_text())
+#: (simulation folder, validation folder, report.json) of one mission
+Validated = tuple[Path, Path, dict[str, Any]]
+#: (minutes, seed) of each simulated mission
+MISSIONS = {"RT2": (4.0, 11), "FD2": (3.0, 12), "FT1": (3.0, 13)}
+#: The load-spectrum bounds of docs/estimate.md#accuracy-on-simulated-logs.
+AC_BOUND, NRMSE_BOUND = (0.97, 1.03), 0.05
+#: What is measured where those bounds are not met (module docstring), pinned so that a regression shows;
+#: the bound itself is the strict xfail beside it (test_load_spectrum_bounds_of_the_docs).
+PINNED = {"RT2": ((0.97, 1.12), NRMSE_BOUND), "FD2": (AC_BOUND, 0.30), "FT1": (AC_BOUND, NRMSE_BOUND)}
+AC_UNMET = "RT2's launches and stops at 0.5-3 km/h add about 8 % more cycles to the model (AC ~1.08)"
+NRMSE_UNMET = "a few-minute record's rainflow matrix is counting noise (about 60 cycles over 64 level bins)"
+
+
+@pytest.fixture(scope="module")
+def validated(tmp_path_factory: pytest.TempPathFactory, default_table: Path) -> Callable[[str], Validated]:
+    """``jaxcvt simulate`` then ``jaxcvt validate`` of a mission, once per mission for every test here:
+    (simulation folder, validation folder, report.json)."""
+    done: dict[str, Validated] = {}
+
+    def run(mission: str) -> Validated:
+        if mission not in done:
+            minutes, seed = MISSIONS[mission]
+            sim, out = tmp_path_factory.mktemp(f"{mission}-sim"), tmp_path_factory.mktemp(f"{mission}-val")
+            args = ["--mission", mission, "--minutes", str(minutes), "--seed", str(seed), "--format", "blf"]
+            assert main(["simulate", *args, "--out", str(sim)]) == 0
+            assert (
+                main(
+                    [
+                        "validate",
+                        str(sim / f"{mission}.blf"),
+                        "--tables",
+                        str(default_table),
+                        "--measured",
+                        str(sim / f"{mission}.wft.csv"),
+                        "--out",
+                        str(out),
+                        "--bootstrap",
+                        "300",
+                    ]
+                )
+                == 0
+            )
+            done[mission] = (sim, out, json.loads((out / "report.json").read_text()))
+        return done[mission]
+
+    return run
+
+
+@pytest.mark.parametrize("mission", sorted(MISSIONS))
+def test_simulated_log_recovers_the_true_force(mission, validated):
+    sim, out, rep = validated(mission)
+    ac_range, nrmse_max = PINNED[mission]
     mean_F = rep["mean_measured_N"]
     assert abs(rep["med_N"]) <= max(1.0e3, 0.02 * mean_F), rep
     assert rep["iqr_N"] <= max(1.0e3, 0.05 * mean_F), rep
@@ -104,6 +110,26 @@ def test_simulated_log_recovers_the_true_force(mission, minutes, seed, ac_range,
     assert {"time", "F_d", "V_grd", "slip", "T_pin", "sfc", "valid", "flags"} <= set(est.columns)
     figures = {p.name for p in out.iterdir()}
     assert {"report.md", "force_kde.png", "load_spectra.pdf", "error_kde_bisector.png"} <= figures
+
+
+@pytest.mark.parametrize(
+    ("mission", "quantity"),
+    [
+        pytest.param("RT2", "ac", marks=pytest.mark.xfail(strict=True, reason=AC_UNMET)),
+        ("RT2", "nrmse"),
+        ("FD2", "ac"),
+        pytest.param("FD2", "nrmse", marks=pytest.mark.xfail(strict=True, reason=NRMSE_UNMET)),
+        ("FT1", "ac"),
+        ("FT1", "nrmse"),
+    ],
+)
+def test_load_spectrum_bounds_of_the_docs(mission, quantity, validated):
+    """The docs' bounds themselves; where one is not met it is a strict xfail (a fix makes it fail loudly)."""
+    rep = validated(mission)[2]
+    if quantity == "ac":
+        assert AC_BOUND[0] <= rep["ac"] <= AC_BOUND[1], rep["ac"]
+    else:
+        assert rep["nrmse"] <= NRMSE_BOUND, rep["nrmse"]
 
 
 def test_causal_and_from_log(tmp_path, default_table):

@@ -53,13 +53,13 @@ def test_envelope_keeps_every_extreme_in_time_order():
     y = env.values[0]
     m = -(-n // b)
     assert y.size == env.time.size == 2 * m
-    for i in (0, 7, 50, 999, m - 1):
+    for i in (0, 7, 49, 53, 999, m - 1):
         chunk = x[i * b : (i + 1) * b]
-        if np.isfinite(chunk).any():
-            lo, hi = np.nanmin(chunk), np.nanmax(chunk)
-            first_is_min = np.nanargmin(chunk) <= np.nanargmax(chunk)
-            assert (y[2 * i], y[2 * i + 1]) == ((lo, hi) if first_is_min else (hi, lo))
-            assert env.time[2 * i] == t[i * b] and env.time[2 * i + 1] == t[min((i + 1) * b, n) - 1]
+        assert np.isfinite(chunk).any()  # bucket 50 (masked) is checked as a gap below
+        lo, hi = np.nanmin(chunk), np.nanmax(chunk)
+        first_is_min = np.nanargmin(chunk) <= np.nanargmax(chunk)
+        assert (y[2 * i], y[2 * i + 1]) == ((lo, hi) if first_is_min else (hi, lo))
+        assert env.time[2 * i] == t[i * b] and env.time[2 * i + 1] == t[min((i + 1) * b, n) - 1]
     assert np.isnan(y[100:106]).all()  # buckets 50..52 are gaps
     assert np.nanmax(y) == np.nanmax(x) and np.nanmin(y) == np.nanmin(x)
 

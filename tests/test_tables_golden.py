@@ -9,7 +9,9 @@ parameter hash; a fresh session builds afresh.
 from __future__ import annotations
 
 import csv
+import functools
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -77,25 +79,39 @@ def test_default_table_reproduces_the_golden_points(default_table: Path) -> None
         assert max(worst.values()) <= 1e-4, worst
 
 
+@functools.cache
+def _check_results(table: Path) -> dict[int, Any]:
+    """The table checks of a table, run once for every test that looks at them."""
+    return {r.number: r for r in run_checks(table)}
+
+
 def _assert_checks(table: Path) -> None:
-    results = {r.number: r for r in run_checks(table)}
+    results = _check_results(table)
     failed = [f"{r.number} {r.name}: {r.detail}" for r in results.values() if r.passed is not True and r.number != 3]
     assert not failed, failed
     # KNOWN MODEL LIMITATION, reported (not hidden: `jaxcvt tables check` prints FAIL for check 3 on the
     # shipped tables): in overrun near geared neutral (stage 1, T_ice -60..-30 N m, lam 0.8 -> 0.77) the
     # leakage growing with the pressure lowers omega_pin faster than the swash raises it, so ~200 of
-    # millions of unlimited neighbour pairs are not increasing. This pins that the violations stay there.
+    # millions of unlimited neighbour pairs are not increasing. This pins that the violations stay there
+    # (test_full_default_table_passes_check_3 is the check itself, a strict xfail).
     r3 = results[3]
-    if not r3.passed:
-        assert r3.figures["violations"] <= 1e-4 * r3.figures["pairs"], r3.detail
-        for where in r3.figures["where"]:
-            assert where.startswith("stage 1:"), r3.detail
-            T_hi = float(where.split("T_ice ")[1].split("..")[1].split(" ")[0])
-            assert T_hi < 0.0, f"non-monotone omega_pin outside overrun: {r3.detail}"
+    assert r3.figures["violations"] <= 1e-4 * r3.figures["pairs"], r3.detail
+    for where in r3.figures["where"]:
+        assert where.startswith("stage 1:"), r3.detail
+        T_hi = float(where.split("T_ice ")[1].split("..")[1].split(" ")[0])
+        assert T_hi < 0.0, f"non-monotone omega_pin outside overrun: {r3.detail}"
 
 
 def test_full_default_table_passes_every_check(default_table: Path) -> None:
     _assert_checks(default_table)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="check 3: in overrun near geared neutral (stage 1, T_ice -60..-30 N m) omega_pin is not monotone in lam",
+)
+def test_full_default_table_passes_check_3(default_table: Path) -> None:
+    assert _check_results(default_table)[3].passed is True
 
 
 def test_full_default_table_meets_the_design_figures(default_table: Path) -> None:
