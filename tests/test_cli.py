@@ -179,6 +179,9 @@ def test_readme_commands_exist_and_their_flags_parse() -> None:
     table = readme.split("| command | what it does | docs |", 1)[1].split("\n\n", 1)[0]
     usages = [u for row in table.splitlines()[2:] for u in re.findall(r"`(jaxcvt [^`]*)`", row.split("|")[1])]
     assert len(usages) >= 12
+    # and the other way round: every command is in the table
+    listed = {shlex.split(u)[1] for u in usages}
+    assert {p[0] for p in COMMAND_PATHS if len(p) == 1} <= listed
     parser = build_parser()
 
     def sub_parser(path: tuple[str, ...]) -> argparse.ArgumentParser:
