@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from jaxcvt.can.j1939 import make_id, parse_ids, pgn_array, pgn_of_id
+from jaxcvt.can.j1939 import make_id, make_ids, parse_ids, pgn_array, pgn_of_id
 
 
 def test_known_identifiers() -> None:
@@ -48,3 +48,17 @@ def test_make_id_round_trip(pgn: int, sa: int, da: int, prio: int) -> None:
     f = parse_ids(np.array([can_id], dtype=np.uint32))
     assert f.pgn[0] == pgn and f.source_address[0] == sa and f.priority[0] == prio
     assert f.destination_address[0] == (da if f.is_pdu1[0] else 255)
+
+
+@given(st.lists(st.integers(0, (1 << 29) - 1), min_size=1, max_size=50))
+def test_make_ids_inverts_parse_ids(raw: list[int]) -> None:
+    """Identifiers rebuilt from their fields are the identifiers (vectorised), as make_id builds each one."""
+    ids = np.array(raw, dtype=np.uint32)
+    f = parse_ids(ids)
+    again = make_ids(f.pgn, f.source_address, f.priority, f.destination_address)
+    assert again.dtype == np.uint32
+    np.testing.assert_array_equal(again, ids)
+    for i in range(len(raw)):
+        one = make_id(int(f.pgn[i]), int(f.source_address[i]), priority=int(f.priority[i]),
+                      destination_address=int(f.destination_address[i]))  # fmt: skip
+        assert one == raw[i]

@@ -67,6 +67,7 @@ __all__ = [
     "SPN_WHEEL_BASED_VEHICLE_SPEED",
     "J1939Ids",
     "make_id",
+    "make_ids",
     "parse_ids",
     "pgn_array",
     "pgn_of_id",
@@ -214,6 +215,26 @@ def pgn_of_id(can_id: int) -> int:
     pf = (can_id >> 16) & 0xFF
     pgn = (can_id >> 8) & 0x3FFFF
     return pgn & 0x3FF00 if pf < 240 else pgn
+
+
+def make_ids(
+    pgn: UInt32[np.ndarray, " n"],
+    source_address: UInt32[np.ndarray, " n"],
+    priority: UInt32[np.ndarray, " n"],
+    destination_address: UInt32[np.ndarray, " n"],
+) -> UInt32[np.ndarray, " n"]:
+    """29-bit identifiers from their fields, vectorised (the inverse of :func:`parse_ids`): a PDU1 PGN's
+    PS byte is the destination, a PDU2 PGN's its group extension (the destination is not sent)."""
+    pgn = np.asarray(pgn, np.uint32)
+    pf = (pgn >> 8) & 0xFF
+    ps = np.where(pf < 240, np.asarray(destination_address, np.uint32), pgn & 0xFF)
+    return (
+        (np.asarray(priority, np.uint32) << 26)
+        | ((pgn >> 16) & 0x3) << 24
+        | (pf << 16)
+        | (ps << 8)
+        | np.asarray(source_address, np.uint32)
+    ).astype(np.uint32)
 
 
 def make_id(pgn: int, source_address: int, *, priority: int = 6, destination_address: int = GLOBAL_ADDRESS) -> int:

@@ -18,6 +18,7 @@ import numpy as np
 from jaxtyping import Int64
 
 from ..frames import FrameTable
+from ..j1939 import make_ids
 from .base import ReadContext
 from .text import HEX_LUT, first_lines, iter_text_blocks, line_bounds, parse_decimal, split_fields
 
@@ -54,9 +55,47 @@ def _number(buf: np.ndarray, fs: np.ndarray, fe: np.ndarray, k: int) -> tuple[np
     return v, good & (fs[:, k] >= 0)
 
 
+def _header_fields(
+    buf: np.ndarray, fs: np.ndarray, fe: np.ndarray, cols: dict[str, int]
+) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """Time (ms), PGN, priority, source and destination of every row, and whether they are valid numbers."""
+    values, ok = {}, np.ones(fs.shape[0], bool)
+    for name in ("time", "pgn", "priority", "source", "destination"):
+        values[name], good = _number(buf, fs, fe, cols[name])
+        ok &= good
+    for name, top in (("pgn", 0x3FFFF), ("priority", 7), ("source", 255), ("destination", 255)):
+        v = values[name]
+        ok &= (v == np.floor(v)) & (v >= 0) & (v <= top)
+    return values, ok
+
+
+def _data_bytes(buf: np.ndarray, ds: np.ndarray, de: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``4D 74 30 ..``: byte j at offset 3j, spaces between, optional trailing spaces; (data, count, ok)."""
+    width = 8
+    room = 3 * width + 8
+    span = np.clip(de - ds, 0, room)
+    idx = ds[:, None] + np.arange(room)[None, :]
+    chars = np.where(np.arange(room)[None, :] < span[:, None], buf[np.minimum(idx, buf.size - 1)], 32)
+    chars = chars.astype(np.uint8)
+    # trailing spaces stripped: the length is the last non-space + 1
+    nonspace = chars != 32
+    used = np.where(nonspace.any(axis=1), room - np.argmax(nonspace[:, ::-1], axis=1), 0)
+    nbytes = (used + 1) // 3
+    hi = HEX_LUT[chars[:, 0 : 3 * width : 3]]
+    lo = HEX_LUT[chars[:, 1 : 3 * width : 3]]
+    gap = chars[:, 2 : 3 * width : 3]
+    active = np.arange(width)[None, :] < nbytes[:, None]
+    inner = np.arange(width)[None, :] < (nbytes - 1)[:, None]
+    ok = ((used + 1) % 3 == 0) & (nbytes <= width) & (span <= room - 1)
+    ok &= ~(active & ((hi == 255) | (lo == 255))).any(axis=1)
+    ok &= ~(inner & (gap != 32)).any(axis=1)
+    return np.where(active, (hi << 4) | lo, 0).astype(np.uint8), nbytes, ok
+
+
 def _parse_block(
     buf: np.ndarray, first_line: int, cols: dict[str, int], nfields: int, ctx: ReadContext
 ) -> tuple[FrameTable, Int64[np.ndarray, " n"]]:
+    """The rows of one block: fields by commas, the numbers, the data bytes, the identifier from them."""
     starts, ends = line_bounds(buf)
     line_no = first_line + np.arange(starts.size, dtype=np.int64)
     nonblank = ends > starts
@@ -64,71 +103,26 @@ def _parse_block(
     fs, fe, count = split_fields(buf, starts, ends, 44, nfields)
     ok = count >= nfields - 1
     reason = np.where(ok, "", f"fewer than {nfields} comma-separated fields").astype(object)
-
-    t_ms, ok_t = _number(buf, fs, fe, cols["time"])
-    pgn, ok_p = _number(buf, fs, fe, cols["pgn"])
-    prio, ok_q = _number(buf, fs, fe, cols["priority"])
-    src, ok_s = _number(buf, fs, fe, cols["source"])
-    dst, ok_d = _number(buf, fs, fe, cols["destination"])
-    ints_ok = ok_p & ok_q & ok_s & ok_d
-    for v in (pgn, prio, src, dst):
-        ints_ok &= v == np.floor(v)
-    ints_ok &= (pgn >= 0) & (pgn <= 0x3FFFF) & (prio >= 0) & (prio <= 7)
-    ints_ok &= (src >= 0) & (src <= 255) & (dst >= 0) & (dst <= 255)
-    ok_n = ok & ok_t & ints_ok
+    v, ok_n = _header_fields(buf, fs, fe, cols)
     reason = np.where(ok & ~ok_n, "bad time, pgn, priority, source or destination", reason)
-    ok = ok_n
-
-    # data: "4D 74 30 ..": byte j at offset 3j, spaces between, optional trailing space(s)
+    ok &= ok_n
     kd = cols["data"]
-    ds = np.maximum(fs[:, kd], 0)
-    de = np.maximum(fe[:, kd], 0)
-    width = 8
-    span = np.clip(de - ds, 0, 3 * width + 8)
-    idx = ds[:, None] + np.arange(3 * width + 8)[None, :]
-    chars = np.where(np.arange(3 * width + 8)[None, :] < span[:, None], buf[np.minimum(idx, buf.size - 1)], 32)
-    chars = chars.astype(np.uint8)
-    # strip trailing spaces: length = last non-space + 1
-    nonspace = chars != 32
-    used = np.where(nonspace.any(axis=1), (3 * width + 8) - np.argmax(nonspace[:, ::-1], axis=1), 0)
-    nbytes = (used + 1) // 3
-
-    hi = HEX_LUT[chars[:, 0 : 3 * width : 3]]
-    lo = HEX_LUT[chars[:, 1 : 3 * width : 3]]
-    gap = chars[:, 2 : 3 * width : 3]
-    active = np.arange(width)[None, :] < nbytes[:, None]
-    inner = np.arange(width)[None, :] < (nbytes - 1)[:, None]
-    data_ok = ((used + 1) % 3 == 0) & (nbytes <= width) & (span <= 3 * width + 7)
-    data_ok &= ~(active & ((hi == 255) | (lo == 255))).any(axis=1)
-    data_ok &= ~(inner & (gap != 32)).any(axis=1)
+    data, nbytes, data_ok = _data_bytes(buf, np.maximum(fs[:, kd], 0), np.maximum(fe[:, kd], 0))
     reason = np.where(ok & ~data_ok, "data is not up to 8 space-separated hex bytes", reason)
     ok &= data_ok
-    data = np.where(active, (hi << 4) | lo, 0).astype(np.uint8)
-
     bad = np.flatnonzero(~ok)
     if bad.size:
         i = int(bad[0])
         ctx.bad(f"line {int(line_no[i])}", str(reason[i]), count=bad.size)
-    keep = ok
-    pgn_i = pgn[keep].astype(np.uint32)
-    pf = (pgn_i >> 8) & 0xFF
-    ps = np.where(pf < 240, dst[keep].astype(np.uint32), pgn_i & 0xFF)
-    arb = (
-        (prio[keep].astype(np.uint32) << 26)
-        | (((pgn_i >> 16) & 0x3) << 24)
-        | (pf << 16)
-        | (ps << 8)
-        | src[keep].astype(np.uint32)
-    )
-    n = int(keep.sum())
+    arb = make_ids(v["pgn"][ok], v["source"][ok], v["priority"][ok], v["destination"][ok])
     table = FrameTable.from_columns(
-        timestamp=t_ms[keep] / _MS_PER_S,
+        timestamp=v["time"][ok] / _MS_PER_S,
         arbitration_id=arb,
-        is_extended=np.ones(n, bool),
-        dlc=nbytes[keep].astype(np.uint8),
-        data=data[keep],
+        is_extended=np.ones(arb.size, bool),
+        dlc=nbytes[ok].astype(np.uint8),
+        data=data[ok],
     )
-    return table, line_no[keep]
+    return table, line_no[ok]
 
 
 def read_chunks(stream: BinaryIO, ctx: ReadContext) -> Iterator[tuple[FrameTable, Int64[np.ndarray, " n"]]]:
