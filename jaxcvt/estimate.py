@@ -148,16 +148,22 @@ class InverseTable(NamedTuple):
 
         (t0, dt), (w0, dw), (p0, dp) = step(T_ice, "T_ice"), step(omega_ice, "omega_ice"), step(omega_pin, "omega_pin")
         T_pin = np.asarray(T_pin)
-        limits = np.asarray(limits).astype(np.int32)
-        if T_pin.shape != limits.shape or T_pin.shape != (len(T_ice), len(omega_ice), len(omega_pin)):
-            raise ValueError(f"inverse table grids {T_pin.shape}, {limits.shape} do not match the axes")
-        pairs = np.stack([T_pin[:, :, :-1], T_pin[:, :, 1:]], axis=-1)
-        corner = limits | np.where(np.isnan(T_pin), FLAG_UNREACHABLE, 0).astype(np.int32)
+        if T_pin.shape != np.shape(limits) or T_pin.shape != (len(T_ice), len(omega_ice), len(omega_pin)):
+            raise ValueError(f"inverse table grids {T_pin.shape}, {np.shape(limits)} do not match the axes")
+        # Built with no temporary of the pairs' size and handed to JAX without a copy (device_put of
+        # a host array on the CPU aliases it): the full default table's pairs are 0.3 GB, and a
+        # streamed run's peak memory is mostly this table.
+        corner = np.asarray(limits).astype(np.int32)
+        np.bitwise_or(corner, np.int32(FLAG_UNREACHABLE), out=corner, where=np.isnan(T_pin))
         cell = corner[:-1, :-1, :-1].copy()
         for a, b, c in ((0, 0, 1), (0, 1, 0), (0, 1, 1), (1, 0, 0), (1, 0, 1), (1, 1, 0), (1, 1, 1)):
             cell |= corner[a : a + cell.shape[0], b : b + cell.shape[1], c : c + cell.shape[2]]
+        del corner
+        pairs = np.empty((*T_pin.shape[:2], T_pin.shape[2] - 1, 2), dtype=np.dtype(dtype))
+        pairs[..., 0] = T_pin[:, :, :-1]
+        pairs[..., 1] = T_pin[:, :, 1:]
         f = lambda v: jnp.asarray(v, dtype=dtype)  # noqa: E731
-        return cls(f(t0), f(dt), f(w0), f(dw), f(p0), f(dp), jnp.asarray(pairs, dtype=dtype), jnp.asarray(cell))
+        return cls(f(t0), f(dt), f(w0), f(dw), f(p0), f(dp), jax.device_put(pairs), jax.device_put(cell))
 
 
 def _axis_position(x: Float[Array, ""], x0: Float[Array, ""], dx: Float[Array, ""], n: int) -> tuple:
@@ -388,11 +394,15 @@ def constants_from_params(params: Params, *, brixius: bool = False, dtype: jnp.d
 
 
 def inverse_from_tables(tables: Tables, dtype: jnp.dtype = jnp.float32) -> InverseTable:
-    """The estimation table of an opened table file (:func:`jaxcvt.tables.store.open_tables`)."""
-    inv = tables.read_inverse()
-    return InverseTable.from_axes(
-        tables.T_ice, tables.omega_ice, inv["omega_pin"], inv["T_pin"], inv["limits"], dtype=dtype
-    )
+    """The estimation table of an opened table file (:func:`jaxcvt.tables.store.open_tables`).
+
+    Reads only what the estimate uses, the inverse table's pinion torque and limit bits and its
+    pinion-speed axis (not its efficiencies, pressures, stages), to keep the load's peak memory low.
+    """
+    inv = tables.h5["inverse"]
+    T_pin = inv["T_pin"][...]
+    limits = inv["limits"][...]
+    return InverseTable.from_axes(tables.T_ice, tables.omega_ice, inv["omega_pin"][...], T_pin, limits, dtype=dtype)
 
 
 #: Output columns of :func:`estimate_columns`, in order.
