@@ -24,7 +24,10 @@ import numpy as np
 from jaxtyping import Float
 
 from jaxcvt import units
+from jaxcvt.analysis.maps import read_maps_h5, sfc_range
 from jaxcvt.analysis.modes import MODE_NAMES
+from jaxcvt.io import atomic_path
+from jaxcvt.prep import net_torque, parasitic_power
 
 __all__ = [
     "FIGURE_CAPTIONS",
@@ -54,7 +57,6 @@ def max_power_traction_curves(params: Any, table: Any, n_speed: int = 240, n_eng
     import jax.numpy as jnp
 
     from jaxcvt.estimate import lookup
-    from jaxcvt.prep import net_torque, parasitic_power
 
     eng, dl, par = params.engine, params.driveline, params.parasitic
     V_max = params.maps.V_grd_max
@@ -86,8 +88,6 @@ def weighted_kde(
 
 
 def _save(fig: Any, out: Path, name: str) -> list[Path]:
-    from jaxcvt.io import atomic_path
-
     paths = []
     for ext in ("png", "pdf"):
         p = out / f"{name}.{ext}"
@@ -294,8 +294,6 @@ def traction_curves_of(data: dict[str, dict[str, Any]], group: str) -> dict[str,
 
 def fleet_figure_objects(data: dict[str, dict[str, Any]], group: str = "fleet") -> dict[str, Any]:
     """The figures of one group of :func:`jaxcvt.analysis.maps.read_maps_h5` data (the caller closes them)."""
-    from jaxcvt.analysis.maps import sfc_range
-
     g = data[group]
     curves = traction_curves_of(data, group)
     figs: dict[str, Any] = {
@@ -317,8 +315,6 @@ def fleet_figure_objects(data: dict[str, dict[str, Any]], group: str = "fleet") 
 
 def fleet_figures(maps_path: str | Path, out_dir: str | Path, group: str = "fleet") -> list[Path]:
     """Write the figures of one group of ``maps.h5`` (``fleet`` or ``machine/<id>``); returns the paths."""
-    from jaxcvt.analysis.maps import read_maps_h5
-
     plt = _pyplot()
     figs = fleet_figure_objects(read_maps_h5(maps_path), group)
     out = Path(out_dir)

@@ -36,7 +36,8 @@ from jaxcvt.analysis.modes import (
     sample_weights,
 )
 from jaxcvt.errors import JaxcvtError
-from jaxcvt.io import write_json_atomic, write_parquet_atomic, write_text_atomic
+from jaxcvt.exports import DecodedTable, open_signals
+from jaxcvt.io import atomic_path, write_json_atomic, write_parquet_atomic, write_text_atomic
 from jaxcvt.prep.offline import SPARSE_RATE_HZ
 
 __all__ = ["MODES_UNITS", "ModesResult", "parse_label_map", "run_modes"]
@@ -141,8 +142,6 @@ def _modes_of(
     skip_bad: bool,
     estimate: Callable[[Any], tuple[pd.DataFrame, list[str], str]] | None,
 ) -> FileModes:
-    from jaxcvt.exports import DecodedTable, open_signals
-
     decoded = open_signals(path, params=params, dbc=dbc, skip_bad=skip_bad, columns=columns, labels=labels)
     notes: list[str] = []
     prep_filter = ""
@@ -300,8 +299,6 @@ def _figure(result: ModesResult, out: Path) -> Path:
     axes[0, 0].legend(loc="upper right", fontsize=7, ncol=6)
     fig.tight_layout()
     path = out / "modes.png"
-    from jaxcvt.io import atomic_path
-
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=110)
     plt.close(fig)

@@ -52,6 +52,7 @@ from jaxcvt.can.j1939 import (
     SPN_WHEEL_BASED_VEHICLE_SPEED,
 )
 from jaxcvt.can.readers import FORMAT_NAMES, detect_format
+from jaxcvt.config import Can
 from jaxcvt.errors import ConfigError, LogFormatError
 from jaxcvt.exports.names import (
     CHANNELS,
@@ -588,8 +589,6 @@ def read_table(
     it); ``columns``: a :class:`ColumnMap` or the path of a mapping file; ``labels``: the name of a
     column of hand labels to keep as text (``DecodedTable.labels``), not read as a signal.
     """
-    from jaxcvt.config import Can
-
     p = Path(path)
     can = params.can if params is not None else Can()
     colmap = load_column_map(columns) if isinstance(columns, (str, Path)) else columns

@@ -26,7 +26,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from jaxcvt.report.page import Page, esc, fmt, headline
+from jaxcvt.report.page import Page, esc, fmt, headline, json_value
 from jaxcvt.report.provenance import Provenance
 from jaxcvt.report.sections import add_figures, write_json
 
@@ -47,8 +47,6 @@ def calibration_section(
 
     ``key_prefix``: where ``result`` sits in the page's JSON (``calibration/`` when the demo nests it).
     """
-    from jaxcvt.report.page import json_value
-
     s = page.section(heading, "calibration")
     if headlines:
         s.kpis(

@@ -21,8 +21,14 @@ import json
 from pathlib import Path
 from typing import Any
 
+from jaxcvt.config import load_params
+from jaxcvt.errors import JaxcvtError
+from jaxcvt.io import write_json_atomic
+from jaxcvt.report.drawbar import write_drawbar_report
+from jaxcvt.report.fleet import write_fleet_report
 from jaxcvt.report.provenance import Provenance, table_info
 from jaxcvt.report.sections import table_check_warnings
+from jaxcvt.report.validation import write_validation_report
 
 __all__ = [
     "DRAWBAR_REPORT_COLUMNS",
@@ -40,7 +46,6 @@ def table_warnings(table_path: str | Path | None, cache_dir: str | Path | None =
         return []
     from types import SimpleNamespace
 
-    from jaxcvt.errors import JaxcvtError
     from jaxcvt.pipeline import default_cache_dir
     from jaxcvt.tables.checks import run_checks
 
@@ -61,16 +66,12 @@ def table_warnings(table_path: str | Path | None, cache_dir: str | Path | None =
     except JaxcvtError as exc:
         return [f"the table's physical checks could not run: {exc}"]
     rows = [{"number": r.number, "name": r.name, "passed": r.passed, "detail": r.detail} for r in results]
-    from jaxcvt.io import write_json_atomic
-
     with contextlib.suppress(OSError):  # a read-only cache only costs the next report the same check
         write_json_atomic(cache, rows)
     return table_check_warnings(results)
 
 
 def _provenance(kind: str, args: argparse.Namespace, table_path: Any) -> Provenance:
-    from jaxcvt.config import load_params
-
     params = load_params(getattr(args, "params", None))
     prov = Provenance.from_params(kind, params, table=table_info(table_path))
     for w in table_warnings(table_path, getattr(args, "cache", None)):
@@ -104,9 +105,6 @@ def drawbar_report(args: argparse.Namespace, result: Any = None, error: str | No
     With ``result`` (the run succeeded) the samples are read back from ``args.out``; with ``error``
     (the estimate failed) the report says why there is nothing to show.
     """
-    from jaxcvt.config import load_params
-    from jaxcvt.report.drawbar import write_drawbar_report
-
     table_path = result.meta.get("tables") if result is not None else args.tables
     prov = _provenance("drawbar", args, table_path)
     prov.add_input(args.log, "log")
@@ -126,8 +124,6 @@ def validation_report(
     args: argparse.Namespace, result: Any, validation: Any, title: str, reason: str | None = None
 ) -> list[Path]:
     """``DIR/report.html`` (and ``report.md``, ``report.json``, figures) for a ``jaxcvt validate`` run."""
-    from jaxcvt.report.validation import write_validation_report
-
     prov = _provenance("validation", args, result.meta.get("tables"))
     prov.add_input(args.log, "log")
     if args.measured is not None:
@@ -137,8 +133,6 @@ def validation_report(
 
 def map_report(args: argparse.Namespace) -> list[Path]:
     """``DIR/report.html`` and ``DIR/report.json`` for a ``jaxcvt map`` run (from the files it wrote)."""
-    from jaxcvt.report.fleet import write_fleet_report
-
     run_json = Path(args.out) / "run.json"
     tables = None
     if run_json.is_file():

@@ -25,6 +25,8 @@ import numpy as np
 import pandas as pd
 
 from jaxcvt import units
+from jaxcvt.analysis.maps import aggregate_samples, map_edges, sfc_range
+from jaxcvt.analysis.modes import MODE_NAMES
 from jaxcvt.report.page import Page, fmt, headline, range_headline
 from jaxcvt.report.provenance import Provenance
 from jaxcvt.report.sections import add_figures, clean_json, mask_reason_rows, mask_reasons_table, write_json
@@ -50,9 +52,6 @@ def _stat(x: np.ndarray, fn: Any) -> float:
 
 
 def _aggregate(samples: pd.DataFrame, params: Any) -> Any:
-    from jaxcvt.analysis.maps import aggregate_samples, map_edges
-    from jaxcvt.analysis.modes import MODE_NAMES
-
     n = len(samples)
     nan = np.full(n, np.nan)
     col = lambda c: samples[c].to_numpy(np.float64) if c in samples else nan  # noqa: E731
@@ -72,8 +71,6 @@ def _aggregate(samples: pd.DataFrame, params: Any) -> Any:
 
 def drawbar_report_data(samples: pd.DataFrame, estimate: dict[str, Any], params: Any) -> tuple[dict[str, Any], Any]:
     """The headline numbers (see the module docstring) and the log's integer aggregate (for the maps)."""
-    from jaxcvt.analysis.maps import sfc_range
-
     n = len(samples)
     dt = 1.0 / params.prep.fs
     valid = samples["valid"].to_numpy(bool) if n else np.zeros(0, bool)

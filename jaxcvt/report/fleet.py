@@ -21,6 +21,8 @@ from pathlib import Path
 from typing import Any
 
 from jaxcvt import units
+from jaxcvt.analysis.maps import read_maps_h5
+from jaxcvt.analysis.modes import MODE_NAMES
 from jaxcvt.report.page import Page, Section, esc, fmt, headline, range_headline
 from jaxcvt.report.provenance import Provenance
 from jaxcvt.report.sections import add_figures, write_json
@@ -38,8 +40,6 @@ def read_manifest(out_dir: str | Path) -> list[dict[str, str]]:
 
 
 def _group_summary(g: dict[str, Any], rows: list[dict[str, str]]) -> dict[str, Any]:
-    from jaxcvt.analysis.modes import MODE_NAMES
-
     st = [r["status"] for r in rows]
     out: dict[str, Any] = {
         "files": len(rows),
@@ -76,8 +76,6 @@ def _group_summary(g: dict[str, Any], rows: list[dict[str, str]]) -> dict[str, A
 
 def fleet_report_data(out_dir: str | Path) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
     """The report's numbers (see the module docstring) and the ``maps.h5`` data (empty without maps)."""
-    from jaxcvt.analysis.maps import read_maps_h5
-
     out = Path(out_dir)
     rows = read_manifest(out)
     maps = read_maps_h5(out / "maps.h5") if (out / "maps.h5").is_file() else {}
@@ -101,8 +99,6 @@ def fleet_report_data(out_dir: str | Path) -> tuple[dict[str, Any], dict[str, di
 
 
 def _machine_table(s: Section, data: dict[str, Any], prefix: str) -> None:
-    from jaxcvt.analysis.modes import MODE_NAMES
-
     rows = []
     for mid, m in [*data["machines"].items(), ("fleet", data)]:
         key = prefix if mid == "fleet" else f"{prefix}machines/{mid}/"
@@ -180,8 +176,6 @@ def fleet_section(
             f"({data['files_failed']} failed, {data['files_truncated']} truncated): see the manifest below.",
             "bad" if data["files_failed"] else "warn",
         )
-    from jaxcvt.analysis.modes import MODE_NAMES
-
     s.kpis(
         [
             ("files", headline(f"{p}files", data["files"]), ""),

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from jaxcvt.io import write_text_atomic
-from jaxcvt.report.page import Section, esc
+from jaxcvt.report.page import Section, esc, fmt, headline
 from jaxcvt.report.svg import figure_svg
 
 __all__ = [
@@ -50,8 +50,6 @@ def mask_reason_rows(estimate: Mapping[str, Any]) -> list[dict[str, Any]]:
 
 def mask_reasons_table(section: Section, rows: list[dict[str, Any]], key: str = "mask_reasons") -> None:
     """The mask-reason table; each count is a headline number (``mask_reasons/<i>/samples``)."""
-    from jaxcvt.report.page import fmt, headline
-
     if not rows:
         section.p("No sample carries a flag.")
         return
