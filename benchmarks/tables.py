@@ -10,16 +10,23 @@ Figures (float32 at the top level, float64 under ``float64``):
 * ``speedup`` = jax / reference, measured in the same run; ``speedup_per_cpu_s`` compares points
   per CPU-second of the process instead (robust when other jobs share the machine; the JAX solve
   uses every core, the reference one);
-* ``single_pass_points_per_s`` (non-quick): one pass with the full cap, on stage 1 only, to show
-  what the two-pass scheme gains (``two_pass_gain``, the same stage two-pass);
-* ``build_s`` (non-quick): ``build_tables`` of the default table, HDF5 writing and the inverse
-  included (the wall time of ``jaxcvt tables build``).
+* ``single_pass_points_per_s`` (non-quick): ``lax.map(solve_point)`` in one pass with the full cap, on
+  stage 1 only; ``two_pass_gain``: the same with the earlier two-pass scheme (first cap 12) over one pass;
+  ``pool_gain``: the lane pool the build uses over the two-pass scheme (same stage, same run);
+* ``flops_per_iteration``: XLA's cost analysis of one vmapped iteration of the loop body per point;
+  ``flops_per_point``: XLA's count for the whole solve of a point (init and finish once, the body
+  ``mean_iterations`` times), over the float32 solve;
+* ``build_s`` = ``build_wall_s`` (non-quick): ``build_tables`` of the default table (compile, the solve,
+  inverse, HDF5 writing: the wall time of ``jaxcvt tables build`` less the start-up), with its
+  ``inverse_s`` and ``cores_used`` (CPU seconds per wall second during the solve);
+* ``peak_rss_mb``: the benchmark process's peak resident memory.
 
 ``--quick`` solves a 41 x 41 subgrid of (T_ice, omega_ice) with every lam and stage.
 """
 
 from __future__ import annotations
 
+import resource
 import tempfile
 import time
 from pathlib import Path
@@ -34,15 +41,36 @@ from jaxcvt.hydro.snn import load_nets
 from jaxcvt.tables.build import build_tables
 from jaxcvt.tables.engine import GridSolver, iter_stage_blocks, to_device_dtype
 from jaxcvt.tables.grid import GridAxes, grid_axes
-from jaxcvt.transmission.model import make_model, solve_point
+from jaxcvt.transmission.model import STEPPER, make_model, point_finish, point_init, point_step, solve_point
 from jaxcvt.transmission.reference import numpy_nets, solve_point_reference
 
 
-def _solve_grid(params: Any, dtype: str, axes: Any, stages: list[int], first_cap: int | None) -> dict[str, Any]:
+def _flops(model: Any, dtype: str, n: int = 1024) -> dict[str, float]:
+    """XLA's cost analysis per point: one loop iteration, and init + finish (each done once per point)."""
+    z = np.zeros(n, dtype=np.dtype(dtype))
+    s = np.zeros(n, dtype=np.int32)
+    init = jax.vmap(point_init, in_axes=(None, 0, 0, 0, 0))
+    loop = init(model, z, z + 100.0, z, s)
+
+    def count(fn: Any, *args: Any) -> float:
+        cost = jax.jit(fn).lower(*args).compile().cost_analysis()
+        cost = cost[0] if isinstance(cost, list) else cost
+        return float(cost.get("flops", 0.0)) / n
+
+    return {
+        "flops_per_iteration": count(jax.vmap(point_step, in_axes=(None, 0)), model, loop),
+        "flops_init_finish": count(init, model, z, z, z, s)
+        + count(jax.vmap(point_finish, in_axes=(None, 0)), model, loop),
+    }
+
+
+def _solve_grid(
+    params: Any, dtype: str, axes: Any, stages: list[int], first_cap: int | None, *, pool: bool = True
+) -> dict[str, Any]:
     jd = to_device_dtype(dtype)
     model = make_model(params, load_nets(dtype=jd), dtype=jd)
     solver = GridSolver(
-        model, solve_point, batch_size=params.grid.batch_size, max_iter=params.grid.max_iter,
+        model, STEPPER if pool else solve_point, batch_size=params.grid.batch_size, max_iter=params.grid.max_iter,
         first_pass_max_iter=first_cap,
     )  # fmt: skip
     t0 = time.perf_counter()
@@ -55,7 +83,11 @@ def _solve_grid(params: Any, dtype: str, axes: Any, stages: list[int], first_cap
     wall = time.perf_counter() - t0
     cpu = time.process_time() - c0
     st = solver.stats
+    flops = _flops(model, dtype)
     return {
+        **flops,
+        "flops_per_point": flops["flops_init_finish"] + flops["flops_per_iteration"] * iters / n,
+        "lane_use": st.point_iterations / st.lane_steps if st.lane_steps else None,
         "points": n,
         "cpu_s": cpu,
         # CPU seconds of this process (all threads), compile included: on a machine shared with other
@@ -116,6 +148,9 @@ def run(quick: bool) -> dict[str, Any]:
                 speedup=r["speedup"],
                 speedup_per_cpu_s=r["points_per_cpu_s"] / ref["points_per_cpu_s"],
                 device=r["device"],
+                flops_per_point=r["flops_per_point"],
+                flops_per_iteration=r["flops_per_iteration"],
+                cores_used=r["cpu_s"] / r["wall_s"],
                 float32=r,
             )
         else:
@@ -125,12 +160,20 @@ def run(quick: bool) -> dict[str, Any]:
     out["full_grid_points"] = full.n_points * len(stages)
     out["full_grid_seconds_at_jax_rate"] = out["full_grid_points"] / out["jax_points_per_s"]
     if not quick:
-        one = _solve_grid(params, "float32", full, [0], None)
-        two = _solve_grid(params, "float32", full, [0], 12)
+        one = _solve_grid(params, "float32", full, [0], None, pool=False)
+        two = _solve_grid(params, "float32", full, [0], 12, pool=False)
+        pool = _solve_grid(params, "float32", full, [0], None)
         out["single_pass_points_per_s"] = one["points_per_s"]
         out["two_pass_gain"] = two["points_per_s"] / one["points_per_s"]
+        out["pool_gain"] = pool["points_per_s"] / two["points_per_s"]
+        out["pool_gain_per_cpu_s"] = pool["points_per_cpu_s"] / two["points_per_cpu_s"]
         with tempfile.TemporaryDirectory() as d:
             rep = build_tables(params, Path(d) / "default.h5", progress=False)
         out["build_s"] = rep.build_s
+        out["build_wall_s"] = rep.build_s
+        out["inverse_s"] = rep.inverse_s
+        out["cores_used"] = rep.as_dict()["cores_used"]
         out["build"] = rep.as_dict()
+    # ru_maxrss is in KiB on Linux
+    out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return out

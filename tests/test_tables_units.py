@@ -126,6 +126,47 @@ def _echo_point(model: Any, T: Any, W: Any, L: Any, S: Any, *, max_iter: int | N
     return _Echo(T + 10.0 * W + 100.0 * L + 1000.0 * S, jnp.int32(1), jnp.bool_(True), jnp.int32(0))
 
 
+def _random_points(n: int) -> tuple[np.ndarray, ...]:
+    axes = grid_axes(load_params().grid)
+    rng = np.random.default_rng(3)
+    T = axes.T_ice[rng.integers(0, axes.T_ice.size, n)].astype(np.float32)
+    W = axes.omega_ice[rng.integers(0, axes.omega_ice.size, n)].astype(np.float32)
+    L = axes.lam[rng.integers(0, axes.lam.size, n)].astype(np.float32)
+    return T, W, L, rng.integers(0, 4, n).astype(np.int32)
+
+
+def test_lane_pool_equals_vmapped_solve_point_exactly() -> None:
+    """The pool refills lanes as points stop; every point must still follow exactly its own loop."""
+    import jax
+
+    from jaxcvt.hydro.snn import load_nets
+    from jaxcvt.transmission.model import STEPPER, make_model, solve_point
+
+    model = make_model(load_params(), load_nets(dtype=jnp.float32), dtype=jnp.float32)
+    T, W, L, S = _random_points(3001)
+    solver = GridSolver(model, STEPPER, batch_size=256, max_iter=100)
+    got = solver.solve(T, W, L, S)
+    want = jax.jit(jax.vmap(solve_point, in_axes=(None, 0, 0, 0, 0)))(model, T, W, L, S)._asdict()
+    assert set(got) == set(want)
+    for name, v in want.items():
+        np.testing.assert_array_equal(got[name], np.asarray(v), err_msg=name)
+    assert solver.stats.n_second_pass == 0 and got["iterations"].max() > 12
+    assert 0.0 < solver.stats.point_iterations <= solver.stats.lane_steps
+
+
+def test_float32_carry_holds_no_64_bit_arrays() -> None:
+    """The session runs with x64 on: the float32 solve must still carry only float32, int32 and bool."""
+    import jax
+
+    from jaxcvt.hydro.snn import load_nets
+    from jaxcvt.transmission.model import make_model, point_init
+
+    model = make_model(load_params(), load_nets(dtype=jnp.float32), dtype=jnp.float32)
+    T, W, L, S = _random_points(8)
+    loop = jax.vmap(point_init, in_axes=(None, 0, 0, 0, 0))(model, T, W, L, S)
+    assert {str(a.dtype) for a in jax.tree.leaves(loop)} == {"float32", "int32", "bool"}
+
+
 def test_blocks_land_on_the_table_layout() -> None:
     """lam-major solve order, padding and the transposition back to (T, W, lam) rows."""
     T = np.arange(7, dtype=np.float64)

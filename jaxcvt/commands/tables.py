@@ -34,7 +34,13 @@ def register(subparsers: Subparsers) -> None:
     b.add_argument("--lossless", action="store_true", help="every efficiency 1: the physics check")
     b.add_argument("--cpu-devices", type=int, default=None, metavar="N", help="split the CPU into N JAX devices")
     b.add_argument("--nets", default=None, metavar="DIR", help="folder of the four net files (default: committed)")
-    b.add_argument("--first-pass-cap", type=int, default=12, metavar="N", help="iteration cap of the first pass")
+    b.add_argument(
+        "--first-pass-cap",
+        type=int,
+        default=12,
+        metavar="N",
+        help="first-pass iteration cap of the two-pass scheme (the solver's lane pool runs one pass, without it)",
+    )
     add_no_progress(b)
     add_json(b, help="print the build report as JSON")
     b.set_defaults(func=_build)

@@ -35,7 +35,7 @@ from jaxcvt.tables.inverse import combine_stages, invert_stage
 from jaxcvt.tables.store import FORMAT, FORMAT_VERSION, TableWriter, expected_digest, open_tables
 from jaxcvt.transmission.flags import limit_names
 from jaxcvt.transmission.layout import resolve_stages
-from jaxcvt.transmission.model import make_model, solve_point
+from jaxcvt.transmission.model import STEPPER, make_model
 from jaxcvt.transmission.summary import model_summary
 
 __all__ = ["BuildReport", "build_or_load_cached", "build_tables", "table_digest"]
@@ -59,6 +59,9 @@ class BuildReport:
     limit_counts: dict[str, int] = field(default_factory=dict)
     n_devices: int = 1
     dtype: str = "float32"
+    solve_cpu_s: float = math.nan
+    mean_iterations: float = math.nan
+    lane_use: float = math.nan
 
     @property
     def points_per_s(self) -> float:
@@ -79,6 +82,11 @@ class BuildReport:
             "limit_counts": dict(self.limit_counts),
             "n_devices": self.n_devices,
             "dtype": self.dtype,
+            "solve_cpu_s": self.solve_cpu_s,
+            # CPU seconds per wall second during the solve (compile included): how much of the cores it used
+            "cores_used": self.solve_cpu_s / self.solve_s if self.solve_s > 0 else math.nan,
+            "mean_iterations": self.mean_iterations,
+            "lane_use": self.lane_use,
         }
 
 
@@ -266,7 +274,7 @@ def build_tables(
     model = make_model(params, nets, dtype=jdtype, lossless=lossless, planetary_losses=planetary_losses)
     solver = GridSolver(
         model,
-        solve_point,
+        STEPPER,
         batch_size=batch_size or params.grid.batch_size,
         max_iter=params.grid.max_iter,
         first_pass_max_iter=first_pass_max_iter,
@@ -313,6 +321,9 @@ def build_tables(
         limit_counts=tally.named_counts(),
         n_devices=solver.n_dev,
         dtype=dtype,
+        solve_cpu_s=stats.solve_cpu_s,
+        mean_iterations=stats.point_iterations / max(stats.n_points, 1),
+        lane_use=stats.point_iterations / stats.lane_steps if stats.lane_steps else math.nan,
     )
 
 

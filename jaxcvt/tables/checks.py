@@ -46,7 +46,7 @@ from jaxcvt.transmission.flags import (
     PRESSURE,
     WHEEL_TORQUE,
 )
-from jaxcvt.transmission.model import make_model, solve_point
+from jaxcvt.transmission.model import STEPPER, make_model
 
 __all__ = [
     "CheckResult",
@@ -398,7 +398,7 @@ def _lossfree_subgrid(
     iW = np.unique(np.linspace(0, tables.omega_ice.size - 1, n_sub).round().astype(int))
     T, W = tables.T_ice[iT], tables.omega_ice[iW]
     model = make_model(params, None, dtype=jd, lossless=True, planetary_losses=str(tables.attrs["planetary_losses"]))
-    solver = GridSolver(model, solve_point, batch_size=params.grid.batch_size, max_iter=int(tables.attrs["max_iter"]))
+    solver = GridSolver(model, STEPPER, batch_size=params.grid.batch_size, max_iter=int(tables.attrs["max_iter"]))
     idx = [int(tables.stage_attrs(k)["index"]) for k in range(1, tables.n_stages + 1)]
     parts: list[dict[str, list[np.ndarray]]] = [{} for _ in idx]
     for blk in iter_stage_blocks(solver, T, W, tables.lam, idx, dtype=np.dtype(dtype)):
@@ -454,7 +454,7 @@ def check_dtypes(tables: Tables, params: Params, n_sample: int, seed: int) -> Ch
     nets = None if lossless else load_nets(dtype=jd)
     mode = str(tables.attrs["planetary_losses"])
     model = make_model(params, nets, dtype=jd, lossless=lossless, planetary_losses=mode)
-    solver = GridSolver(model, solve_point, batch_size=256, max_iter=int(tables.attrs["max_iter"]))
+    solver = GridSolver(model, STEPPER, batch_size=256, max_iter=int(tables.attrs["max_iter"]))
     rng = np.random.default_rng(seed)
     nT, nW, nL = tables.shape
     names = ("omega_pin", "T_pin", "p", "eta_total", "T_ice_effective")

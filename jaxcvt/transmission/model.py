@@ -42,9 +42,16 @@ from jaxcvt.transmission.summary import driveline_efficiency
 
 __all__ = [
     "FLOORS",
+    "STEPPER",
     "Model",
+    "PointLoop",
     "PointState",
+    "PointStepper",
     "make_model",
+    "point_active",
+    "point_finish",
+    "point_init",
+    "point_step",
     "scale_efficiency",
     "solve_point",
     "unit_nets",
@@ -249,44 +256,46 @@ def _pow_sign(x: Scalar, positive: Bool[Array, ""]) -> Scalar:
     return jnp.where(positive, x, 1.0 / x)
 
 
-def _solve_fixed(
+class _Fixed(NamedTuple):
+    """What does not change while one point iterates (hoisted out of the loop): the inputs, the modes
+    and every factor of kinematics and statics that the efficiencies do not enter."""
+
+    T_ice: Scalar
+    omega_ice: Scalar
+    lam: Scalar
+    is_carrier: Bool[Array, ""]
+    tau_m: Scalar
+    k: Scalar
+    forward: Scalar  # sign of the loss-free pinion speed inside the stage
+    den_side: Scalar  # sign of the statics denominator just inside the sweep
+    modes: _Modes
+    omega_u1: Scalar  # A.1 with the U1 speed limit applied (independent of the efficiencies)
+    u1_bits: Int[Array, ""]
+    c_OG: Scalar
+    R: Scalar  # -T_s1/T_r
+    mem_eq: Scalar  # output member torque per unit T_u2 by torque equilibrium
+    e_1: Scalar
+    e_r: Scalar
+
+
+def _factors(
     m: Model,
     stage: Int[Array, ""],
     T_ice: Scalar,
     omega_ice: Scalar,
     lam: Scalar,
-    eta: tuple[Scalar, Scalar, Scalar, Scalar],
     modes: _Modes,
     eta_OG: Scalar,
     eta_gw: Scalar,
-) -> _Sol:
-    """Kinematics (A.1-A.3), statics (A.4-A.9, planetary per sections 8-9) and the limits of Fig. A3."""
-    eta_vol_u1, eta_mec_u1, eta_vol_u2, eta_mec_u2 = eta
+) -> _Fixed:
+    """The efficiency-independent part of kinematics (A.1) and statics (A.4-A.6, planetary per sections 8-9)."""
     is_carrier = m.stage_is_carrier[stage]
     tau_m = m.stage_tau[stage]
-    k = m.stage_k[stage]
-    d_ratio = m.D_u1 / m.D_u2
-    pumps = modes.u1_pumps
-
-    # ---- kinematics; the unit speed limits clamp the speed where it enters (first branch of Fig. A3)
-    omega_u1_free = m.tau_OG * omega_ice  # A.1
+    # ---- A.1; the unit speed limit clamps the speed where it enters (first branch of Fig. A3)
+    omega_u1_free = m.tau_OG * omega_ice
     omega_u1 = jnp.clip(omega_u1_free, -m.omega_u1_max, m.omega_u1_max)
-    # A.3, the mode from the power (docs/model.md#physical-convention)
-    K_w = lam * d_ratio * _pow_sign(eta_vol_u1 * eta_vol_u2, pumps)
-    omega_u2_free = K_w * omega_u1
-    omega_u2 = jnp.clip(omega_u2_free, -m.omega_u2_max, m.omega_u2_max)
-    omega_r = omega_u2 / m.tau_RU2
-    omega_c = (m.tau_I * omega_ice - omega_r) / (m.tau_I - 1.0)  # A.2 solved for the carrier
-    omega_sun = omega_c + (omega_r - omega_c) / tau_m
-    omega_m = jnp.where(is_carrier, omega_c, omega_sun)
-    omega_pin = k * omega_m
-    bits = _bit(jnp.abs(omega_u1_free) > m.omega_u1_max, flags.U1_SPEED)
-    bits = bits | _bit(jnp.abs(omega_u2_free) > m.omega_u2_max, flags.U2_SPEED)
-
-    # ---- statics, every torque proportional to T_u2
+    u1_bits = _bit(jnp.abs(omega_u1_free) > m.omega_u1_max, flags.U1_SPEED)
     c_OG = _pow_sign(eta_OG, modes.og_forward)  # A.4: T_u1 = c_OG * T_1 / tau_OG
-    c_H = _pow_sign(eta_mec_u1 * eta_mec_u2, ~pumps)  # A.7: T_u1 = -lam*D_u1/D_u2*c_H*T_u2
-    g = -2.0 * jnp.pi / m.D_u2 * _pow_sign(eta_mec_u2, ~pumps)  # A.8: p = g * T_u2
     a_1 = jnp.where(modes.s1_drives, eta_gw, 1.0)
     a_r = jnp.where(modes.r_drives, eta_gw, 1.0)
     a_m = jnp.where(modes.m_drives, eta_gw, 1.0)
@@ -294,22 +303,60 @@ def _solve_fixed(
     R_cf = jnp.where(is_carrier, m.tau_I * a_r / a_1, m.tau_I * (a_r * tau_m - a_m) / (a_1 * tau_m - a_m * m.tau_I))
     R_lit = jnp.where(is_carrier, m.tau_I, m.tau_I * (tau_m - 1.0) / (tau_m - m.tau_I))
     R = jnp.where(m.seed_literal, R_lit, R_cf)
+    return _Fixed(
+        T_ice=T_ice,
+        omega_ice=omega_ice,
+        lam=lam,
+        is_carrier=is_carrier,
+        tau_m=tau_m,
+        k=m.stage_k[stage],
+        forward=m.stage_forward[stage],
+        den_side=m.stage_den_side[stage],
+        modes=modes,
+        omega_u1=omega_u1,
+        u1_bits=u1_bits,
+        c_OG=c_OG,
+        R=R,
+        mem_eq=-(R * m.tau_RU2 - m.tau_RU2),
+        e_1=_pow_sign(eta_gw, modes.s1_in),
+        e_r=_pow_sign(eta_gw, modes.r_in),
+    )
+
+
+def _solve_eta(m: Model, f: _Fixed, eta: tuple[Scalar, Scalar, Scalar, Scalar]) -> _Sol:
+    """Kinematics (A.2-A.3), statics (A.7-A.9) and the limits of Fig. A3 at efficiencies ``eta``."""
+    eta_vol_u1, eta_mec_u1, eta_vol_u2, eta_mec_u2 = eta
+    lam, omega_ice, T_ice = f.lam, f.omega_ice, f.T_ice
+    d_ratio = m.D_u1 / m.D_u2
+    pumps = f.modes.u1_pumps
+
+    # ---- kinematics: A.3, the mode from the power (docs/model.md#physical-convention)
+    K_w = lam * d_ratio * _pow_sign(eta_vol_u1 * eta_vol_u2, pumps)
+    omega_u2_free = K_w * f.omega_u1
+    omega_u2 = jnp.clip(omega_u2_free, -m.omega_u2_max, m.omega_u2_max)
+    omega_r = omega_u2 / m.tau_RU2
+    omega_c = (m.tau_I * omega_ice - omega_r) / (m.tau_I - 1.0)  # A.2 solved for the carrier
+    omega_sun = omega_c + (omega_r - omega_c) / f.tau_m
+    omega_m = jnp.where(f.is_carrier, omega_c, omega_sun)
+    omega_pin = f.k * omega_m
+    bits = f.u1_bits | _bit(jnp.abs(omega_u2_free) > m.omega_u2_max, flags.U2_SPEED)
+
+    # ---- statics, every torque proportional to T_u2
+    c_H = _pow_sign(eta_mec_u1 * eta_mec_u2, ~pumps)  # A.7: T_u1 = -lam*D_u1/D_u2*c_H*T_u2
+    g = -2.0 * jnp.pi / m.D_u2 * _pow_sign(eta_mec_u2, ~pumps)  # A.8: p = g * T_u2
     # A.9 with T_s1 = R*tau_RU2*T_u2 and T_1 = T_u1*tau_OG/c_OG: T_ice = den * T_u2
-    den = R * m.tau_RU2 - lam * d_ratio * c_H * m.tau_OG / c_OG
+    den = f.R * m.tau_RU2 - lam * d_ratio * c_H * m.tau_OG / f.c_OG
     # output member torque per unit T_u2: torque equilibrium, or the literal A.10/A.11 power balance
-    mem_eq = -(R * m.tau_RU2 - m.tau_RU2)
-    e_1 = _pow_sign(eta_gw, modes.s1_in)
-    e_r = _pow_sign(eta_gw, modes.r_in)
     safe_wm = jnp.where(omega_m == 0.0, 1.0, omega_m)
     mem_lit = jnp.where(
-        omega_m == 0.0, mem_eq, -(e_1 * R * m.tau_RU2 * omega_ice - e_r * m.tau_RU2 * omega_r) / safe_wm
+        omega_m == 0.0, f.mem_eq, -(f.e_1 * f.R * m.tau_RU2 * omega_ice - f.e_r * m.tau_RU2 * omega_r) / safe_wm
     )
-    mem = jnp.where(m.seed_literal, mem_lit, mem_eq)
-    pin_per_u2 = -mem / k
+    mem = jnp.where(m.seed_literal, mem_lit, f.mem_eq)
+    pin_per_u2 = -mem / f.k
 
     # ---- pressure limit (second branch): |p| > p_max reduces the transmitted engine torque
     den_zero = den == 0.0
-    sgn_den = jnp.where(den_zero, m.stage_den_side[stage], jnp.sign(den))
+    sgn_den = jnp.where(den_zero, f.den_side, jnp.sign(den))
     T_u2_free = jnp.where(den_zero, 0.0, T_ice / jnp.where(den_zero, 1.0, den))
     p_hit = jnp.abs(g * T_ice) > m.p_max * jnp.abs(den)  # |g*T_ice/den| > p_max without dividing by 0
     p_lim = jnp.sign(g) * jnp.sign(T_ice) * sgn_den * m.p_max
@@ -327,16 +374,31 @@ def _solve_fixed(
 
     T_ice_eff = jnp.where(p_hit | w_hit, den * T_u2, T_ice)
     T_r = -m.tau_RU2 * T_u2
-    T_s1 = -R * T_r
+    T_s1 = -f.R * T_r
     T_u1 = -lam * d_ratio * c_H * T_u2
-    T_1 = T_u1 * m.tau_OG / c_OG
+    T_1 = T_u1 * m.tau_OG / f.c_OG
     T_m = mem * T_u2
-    backwards = omega_pin * m.stage_forward[stage] < 0.0
+    backwards = omega_pin * f.forward < 0.0
     bits = bits | _bit(backwards, flags.BACKWARDS)
     return _Sol(
-        omega_u1, omega_u2, omega_r, omega_c, omega_m, omega_pin,
+        f.omega_u1, omega_u2, omega_r, omega_c, omega_m, omega_pin,
         T_1, T_s1, T_r, T_u1, T_u2, T_m, T_pin, p, T_ice_eff, bits.astype(jnp.int32),
     )  # fmt: skip
+
+
+def _solve_fixed(
+    m: Model,
+    stage: Int[Array, ""],
+    T_ice: Scalar,
+    omega_ice: Scalar,
+    lam: Scalar,
+    eta: tuple[Scalar, Scalar, Scalar, Scalar],
+    modes: _Modes,
+    eta_OG: Scalar,
+    eta_gw: Scalar,
+) -> _Sol:
+    """Kinematics (A.1-A.3), statics (A.4-A.9, planetary per sections 8-9) and the limits of Fig. A3."""
+    return _solve_eta(m, _factors(m, stage, T_ice, omega_ice, lam, modes, eta_OG, eta_gw), eta)
 
 
 def _modes_from(sol: _Sol, omega_ice: Scalar, is_carrier: Bool[Array, ""]) -> _Modes:
@@ -375,6 +437,9 @@ def _mode_mismatch(sol: _Sol, omega_ice: Scalar, is_carrier: Bool[Array, ""], mo
 
 def _eval_nets(nets: HydroNets, p: Scalar, lam: Scalar, omega_u1: Scalar, omega_u2: Scalar) -> tuple[Any, Any]:
     """The four efficiencies at a state; nets take magnitudes (docs/model.md#solver-semantics)."""
+    # Matrix products, not element-wise sums: XLA's CPU backend runs the (batch x 3) @ (3 x hidden)
+    # products as library calls and fuses tanh around them; spelled out element-wise the hidden-unit sum
+    # becomes a short minor-axis reduction and the step ran 2x slower (docs/tables.md#where-the-time-goes).
     x1 = jnp.stack([jnp.abs(p), jnp.abs(lam), jnp.abs(omega_u1)])
     x2 = jnp.stack([jnp.abs(p), jnp.abs(omega_u2)])
     ev1, c1 = snn_eval(nets.eta_vol_u1, x1)
@@ -388,14 +453,142 @@ def _rel(new: Scalar, old: Scalar, floor: float) -> Scalar:
     return jnp.abs(new - old) / jnp.maximum(jnp.abs(new), floor)
 
 
-class _Carry(NamedTuple):
+class _State(NamedTuple):
+    """The loop's carry: only what changes between iterations and what the next one reads (all in the
+    model's dtype, plus one int32 and two bools; no int64 or float64 in a float32 solve)."""
+
     i: Int[Array, ""]
     done: Bool[Array, ""]
     eta: tuple[Scalar, Scalar, Scalar, Scalar]
     resid: tuple[Scalar, Scalar, Scalar, Scalar]  # last residual: net value minus the eta it was evaluated with
     relax: Scalar
     clamped: Bool[Array, ""]
-    sol: _Sol
+    # the solution at ``eta``, as far as the next iteration and the stopping rule read it
+    omega_u2: Scalar
+    p: Scalar
+    T_pin: Scalar
+    omega_pin: Scalar
+    T_ice_effective: Scalar
+
+
+class PointLoop(NamedTuple):
+    """One point part-way through its convergence loop: the hoisted constants and the carry.
+
+    :func:`point_init`, :func:`point_step` and :func:`point_finish` are :func:`solve_point` taken
+    apart, so that an engine can run many points' loops side by side and refill a lane as soon as its
+    point stops (``jaxcvt.tables.engine``); every point still follows exactly its own loop.
+    """
+
+    fixed: _Fixed
+    state: _State
+
+
+def _state_of(
+    sol: _Sol, i: Int[Array, ""], done: Bool[Array, ""], eta: Any, resid: Any, relax: Scalar, clamped: Any
+) -> _State:
+    return _State(
+        i, done, eta, resid, relax, clamped, sol.omega_u2, sol.p, sol.T_pin, sol.omega_pin, sol.T_ice_effective
+    )
+
+
+def point_init(
+    model: Model,
+    T_ice: Float[ArrayLike, ""],
+    omega_ice: Float[ArrayLike, ""],
+    lam: Float[ArrayLike, ""],
+    stage: Int[ArrayLike, ""],
+) -> PointLoop:
+    """Steps 1-2 of the solver (module docstring): the loss-free solution fixes the modes, then
+    ``state_0`` with unit hydrostatic efficiencies and those modes."""
+    dt = model.dtype
+    T_ice = jnp.asarray(T_ice, dt)
+    omega_ice = jnp.asarray(omega_ice, dt)
+    lam = jnp.asarray(lam, dt)
+    stage = jnp.asarray(stage, jnp.int32)
+    one = jnp.ones_like(T_ice)
+    zero = jnp.zeros_like(T_ice)
+    zero_b = jnp.zeros_like(T_ice, dtype=jnp.bool_)
+    eta_one = (one, one, one, one)
+    any_modes = _Modes(*(zero_b,) * 7)
+    # loss-free solution: every efficiency 1 (modes do not matter there), fixes the modes once
+    lossfree = _solve_fixed(model, stage, T_ice, omega_ice, lam, eta_one, any_modes, one, one)
+    modes = _modes_from(lossfree, omega_ice, model.stage_is_carrier[stage])
+    fixed = _factors(model, stage, T_ice, omega_ice, lam, modes, model.eta_OG, model.eta_gw)
+    sol0 = _solve_eta(model, fixed, eta_one)
+    i0 = jnp.zeros_like(T_ice, dtype=jnp.int32)
+    return PointLoop(fixed, _state_of(sol0, i0, zero_b, eta_one, (zero,) * 4, one, zero_b))
+
+
+def point_step(model: Model, loop: PointLoop) -> PointLoop:
+    """One iteration of step 3: the nets at the current state, the relaxed update, the new solution,
+    the stopping rule. Iterating a point that has stopped changes nothing the tables store except
+    ``i``; engines step only active points (:func:`point_active`)."""
+    f, c = loop.fixed, loop.state
+    eta_raw, clamped = _eval_nets(model.nets, c.p, f.lam, f.omega_u1, c.omega_u2)
+    eta_net = four(scale_efficiency(e, model.loss_scale[j]) for j, e in enumerate(eta_raw))
+    # the nets' output ranges, scaled like their outputs (eta**k is increasing in eta)
+    eta_lo = four(scale_efficiency(n.y_min, model.loss_scale[j]) for j, n in enumerate(model.nets))
+    eta_hi = four(scale_efficiency(n.y_max, model.loss_scale[j]) for j, n in enumerate(model.nets))
+    resid = four(e_n - e_o for e_n, e_o in zip(eta_net, c.eta, strict=True))
+    # Aitken dynamic relaxation: omega_k = -omega_{k-1} * r_{k-1}.(r_k - r_{k-1}) / |r_k - r_{k-1}|^2
+    d_r = tuple(r - r_old for r, r_old in zip(resid, c.resid, strict=True))
+    num = sum(r_old * d for r_old, d in zip(c.resid, d_r, strict=True))
+    den = sum(d * d for d in d_r)
+    aitken = -c.relax * num / jnp.where(den == 0.0, 1.0, den)
+    relax = jnp.where((c.i == 0) | (den == 0.0), c.relax, jnp.clip(aitken, RELAX_MIN, RELAX_MAX))
+    eta = four(jnp.clip(e_o + relax * r, lo, hi) for e_o, r, lo, hi in zip(c.eta, resid, eta_lo, eta_hi, strict=True))
+    sol = _solve_eta(model, f, eta)
+    change = (
+        _rel(sol.T_pin, c.T_pin, FLOORS["T_pin"])
+        + _rel(sol.omega_pin, c.omega_pin, FLOORS["omega_pin"])
+        + _rel(sol.p, c.p, FLOORS["p"])
+        + _rel(sol.T_ice_effective, c.T_ice_effective, FLOORS["T_ice_effective"])
+    )
+    settled = jnp.asarray(True)
+    for new, old in zip(eta, c.eta, strict=True):
+        change = change + _rel(new, old, FLOORS["eta"])
+        # spacing (nextafter) has no derivative; the test only decides when to stop
+        settled = settled & (jnp.abs(new - old) <= ULP_RULE * jnp.spacing(jax.lax.stop_gradient(new)))
+    done = (change < model.toll) | settled
+    return PointLoop(f, _state_of(sol, c.i + 1, done, eta, resid, relax, clamped))
+
+
+def point_active(model: Model, loop: PointLoop, max_iter: Any = None) -> Bool[Array, ""]:
+    """The loop's condition: not stopped and under the cap (the model's ``max_iter`` unless given)."""
+    cap = model.max_iter if max_iter is None else max_iter
+    return (~loop.state.done) & (loop.state.i < cap)
+
+
+def point_finish(model: Model, loop: PointLoop) -> PointState:
+    """Step 4: the full solution at the final efficiencies, ``eta_total`` and the flag bits."""
+    f, c = loop.fixed, loop.state
+    dt = model.dtype
+    s = _solve_eta(model, f, c.eta)  # the solution the last iteration computed (a pure function of eta)
+    P_ice = s.T_ice_effective * f.omega_ice
+    # no engine power, no efficiency: defined as 0 (T_ice = 0, or geared neutral at the pressure limit)
+    eta_total = jnp.where(P_ice == 0.0, 0.0, s.T_pin * s.omega_pin / jnp.where(P_ice == 0.0, 1.0, P_ice))
+    bits = s.limits | _bit(c.clamped, flags.NET_CLAMP) | _bit(~c.done, flags.NOT_CONVERGED)
+    mismatch = _mode_mismatch(s, f.omega_ice, f.is_carrier, f.modes, model.seed_literal)
+    bits = bits | _bit(mismatch, flags.MODE_MISMATCH)
+    ev1, em1, ev2, em2 = c.eta
+    return PointState(
+        omega_pin=s.omega_pin,
+        T_pin=s.T_pin,
+        omega_u1=s.omega_u1,
+        omega_u2=s.omega_u2,
+        T_u1=s.T_u1,
+        T_u2=s.T_u2,
+        p=s.p,
+        eta_vol_u1=ev1,
+        eta_mec_u1=em1,
+        eta_vol_u2=ev2,
+        eta_mec_u2=em2,
+        eta_total=eta_total.astype(dt),
+        T_ice_effective=s.T_ice_effective,
+        iterations=c.i.astype(jnp.int32),
+        converged=c.done,
+        limits=bits.astype(jnp.int32),
+    )
 
 
 def solve_point(
@@ -411,86 +604,34 @@ def solve_point(
 
     ``max_iter`` (a Python int, static) overrides the parameter file's iteration cap.
     """
-    dt = model.dtype
-    T_ice = jnp.asarray(T_ice, dt)
-    omega_ice = jnp.asarray(omega_ice, dt)
-    lam = jnp.asarray(lam, dt)
-    stage = jnp.asarray(stage, jnp.int32)
-    one = jnp.ones_like(T_ice)
-    zero_b = jnp.zeros_like(T_ice, dtype=jnp.bool_)
-    eta_one = (one, one, one, one)
-    any_modes = _Modes(*(zero_b,) * 7)
-    # loss-free solution: every efficiency 1 (modes do not matter there), fixes the modes once
-    lossfree = _solve_fixed(model, stage, T_ice, omega_ice, lam, eta_one, any_modes, one, one)
-    modes = _modes_from(lossfree, omega_ice, model.stage_is_carrier[stage])
-    sol0 = _solve_fixed(model, stage, T_ice, omega_ice, lam, eta_one, modes, model.eta_OG, model.eta_gw)
+    loop = point_init(model, T_ice, omega_ice, lam, stage)
     cap = model.max_iter if max_iter is None else jnp.asarray(max_iter, jnp.int32)
-    # the nets' output ranges, scaled like their outputs (eta**k is increasing in eta)
-    eta_lo = four(scale_efficiency(n.y_min, model.loss_scale[j]) for j, n in enumerate(model.nets))
-    eta_hi = four(scale_efficiency(n.y_max, model.loss_scale[j]) for j, n in enumerate(model.nets))
+    fixed = loop.fixed  # loop-invariant: closed over, not carried
 
-    def cond(c: _Carry) -> Bool[Array, ""]:
-        return (~c.done) & (c.i < cap)
+    def cond(c: _State) -> Bool[Array, ""]:
+        return point_active(model, PointLoop(fixed, c), cap)
 
-    def body(c: _Carry) -> _Carry:
-        eta_raw, clamped = _eval_nets(model.nets, c.sol.p, lam, c.sol.omega_u1, c.sol.omega_u2)
-        eta_net = four(scale_efficiency(e, model.loss_scale[j]) for j, e in enumerate(eta_raw))
-        resid = four(e_n - e_o for e_n, e_o in zip(eta_net, c.eta, strict=True))
-        # Aitken dynamic relaxation: omega_k = -omega_{k-1} * r_{k-1}.(r_k - r_{k-1}) / |r_k - r_{k-1}|^2
-        d_r = tuple(r - r_old for r, r_old in zip(resid, c.resid, strict=True))
-        num = sum(r_old * d for r_old, d in zip(c.resid, d_r, strict=True))
-        den = sum(d * d for d in d_r)
-        aitken = -c.relax * num / jnp.where(den == 0.0, 1.0, den)
-        relax = jnp.where((c.i == 0) | (den == 0.0), c.relax, jnp.clip(aitken, RELAX_MIN, RELAX_MAX))
-        eta = four(
-            jnp.clip(e_o + relax * r, lo, hi) for e_o, r, lo, hi in zip(c.eta, resid, eta_lo, eta_hi, strict=True)
-        )
-        sol = _solve_fixed(model, stage, T_ice, omega_ice, lam, eta, modes, model.eta_OG, model.eta_gw)
-        change = (
-            _rel(sol.T_pin, c.sol.T_pin, FLOORS["T_pin"])
-            + _rel(sol.omega_pin, c.sol.omega_pin, FLOORS["omega_pin"])
-            + _rel(sol.p, c.sol.p, FLOORS["p"])
-            + _rel(sol.T_ice_effective, c.sol.T_ice_effective, FLOORS["T_ice_effective"])
-        )
-        settled = jnp.asarray(True)
-        for new, old in zip(eta, c.eta, strict=True):
-            change = change + _rel(new, old, FLOORS["eta"])
-            # spacing (nextafter) has no derivative; the test only decides when to stop
-            settled = settled & (jnp.abs(new - old) <= ULP_RULE * jnp.spacing(jax.lax.stop_gradient(new)))
-        done = (change < model.toll) | settled
-        return _Carry(c.i + 1, done, eta, resid, relax, clamped, sol)
+    def body(c: _State) -> _State:
+        return point_step(model, PointLoop(fixed, c)).state
 
-    zero = jnp.zeros_like(T_ice)
-    init = _Carry(jnp.zeros_like(T_ice, dtype=jnp.int32), zero_b, eta_one, (zero,) * 4, one, zero_b, sol0)
-    out = lax_while(cond, body, init)
-    s = out.sol
-    P_ice = s.T_ice_effective * omega_ice
-    # no engine power, no efficiency: defined as 0 (T_ice = 0, or geared neutral at the pressure limit)
-    eta_total = jnp.where(P_ice == 0.0, 0.0, s.T_pin * s.omega_pin / jnp.where(P_ice == 0.0, 1.0, P_ice))
-    bits = s.limits | _bit(out.clamped, flags.NET_CLAMP) | _bit(~out.done, flags.NOT_CONVERGED)
-    mismatch = _mode_mismatch(s, omega_ice, model.stage_is_carrier[stage], modes, model.seed_literal)
-    bits = bits | _bit(mismatch, flags.MODE_MISMATCH)
-    ev1, em1, ev2, em2 = out.eta
-    return PointState(
-        omega_pin=s.omega_pin,
-        T_pin=s.T_pin,
-        omega_u1=s.omega_u1,
-        omega_u2=s.omega_u2,
-        T_u1=s.T_u1,
-        T_u2=s.T_u2,
-        p=s.p,
-        eta_vol_u1=ev1,
-        eta_mec_u1=em1,
-        eta_vol_u2=ev2,
-        eta_mec_u2=em2,
-        eta_total=eta_total.astype(dt),
-        T_ice_effective=s.T_ice_effective,
-        iterations=out.i.astype(jnp.int32),
-        converged=out.done,
-        limits=bits.astype(jnp.int32),
-    )
+    out = lax_while(cond, body, loop.state)
+    return point_finish(model, PointLoop(fixed, out))
 
 
-def lax_while(cond: Any, body: Any, init: _Carry) -> _Carry:
+class PointStepper(NamedTuple):
+    """:func:`solve_point` taken apart (init, one step, the loop condition, finish), for an engine that
+    runs the loops of many points side by side and refills stopped lanes (``jaxcvt.tables.engine``)."""
+
+    init: Any
+    step: Any
+    active: Any
+    finish: Any
+
+
+#: The solver as a :class:`PointStepper`; every function is of one point, like :func:`solve_point`.
+STEPPER = PointStepper(point_init, point_step, point_active, point_finish)
+
+
+def lax_while(cond: Any, body: Any, init: _State) -> _State:
     """``lax.while_loop`` (kept as one name so the loop is easy to find and to instrument)."""
     return jax.lax.while_loop(cond, body, init)
