@@ -343,7 +343,7 @@ def _map_file(
         # always read past damage, then decide: a damaged tail is 'truncated' (the rest is used);
         # damaged records inside the file fail it unless skip_bad says to leave them out
         for chunk in iter_log(path, skip_bad=True, report=report):
-            decoder.feed(chunk)
+            decoder.feed(chunk, return_new=False)
         decoded = decoder.finish()
         inner_damage = report.bad_lines + report.bad_objects + report.backwards_time
         if inner_damage and not task.skip_bad:

@@ -16,6 +16,7 @@ Both work on arrays (:data:`jaxcvt.prep.Columns`) per chunk; DataFrames are made
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from collections.abc import Mapping
@@ -125,6 +126,46 @@ def estimation_table(
         return inverse_from_tables(t, dtype=dtype)
 
 
+def _valid_groups(path: Path, column: str) -> Any:
+    """The valid, non-NaN values of ``column`` of a drawbar Parquet file, one row group at a time."""
+    import pyarrow.parquet as pq
+
+    f = pq.ParquetFile(path)
+    for i in range(f.num_row_groups):
+        g = f.read_row_group(i, columns=[column, "valid"])
+        x = g.column(column).to_numpy()
+        x = x[g.column("valid").to_numpy() & ~np.isnan(x)]
+        yield x.astype(np.float64)
+
+
+def _file_stats(path: Path, column: str, bins: int = 1 << 16) -> dict[str, float]:
+    """:meth:`DrawbarResult.valid_stats` of a file: two passes (moments and a histogram), then the median's bin."""
+    n, total, lo, hi = 0, 0.0, math.inf, -math.inf
+    for x in _valid_groups(path, column):
+        if x.size:
+            n, total = n + x.size, total + float(x.sum())
+            lo, hi = min(lo, float(x.min())), max(hi, float(x.max()))
+    if n == 0:
+        return {"count": 0}
+    edges = np.linspace(lo, hi, bins + 1)
+    hist = np.zeros(bins, np.int64)
+    for x in _valid_groups(path, column):
+        hist += np.histogram(x, bins=edges)[0]
+    cum = np.cumsum(hist)
+    ranks = ((n - 1) // 2, n // 2)  # the two middle ranks (np.median's rule)
+    picked = []
+    for r in ranks:
+        b = int(np.searchsorted(cum, r + 1))
+        below = int(cum[b - 1]) if b else 0
+        inside = np.sort(
+            np.concatenate(
+                [x[(x >= edges[b]) & ((x < edges[b + 1]) | (b == bins - 1))] for x in _valid_groups(path, column)]
+            )
+        )
+        picked.append(float(inside[r - below]))
+    return {"count": n, "mean": total / n, "median": 0.5 * (picked[0] + picked[1]), "max": hi}
+
+
 @dataclass
 class DrawbarResult:
     """The estimate of one log and what each stage reported.
@@ -138,14 +179,24 @@ class DrawbarResult:
     prep: Any
     estimate: dict[str, Any]
     meta: dict[str, Any] = field(default_factory=dict)
-    valid_values: dict[str, np.ndarray] = field(default_factory=dict)
+    rows_path: Path | None = None  # where streamed rows went
 
-    def valid(self, column: str) -> np.ndarray:
-        """``column`` (``F_d_kN`` or ``sfc``) at the valid samples."""
+    def valid_stats(self, column: str) -> dict[str, float]:
+        """Count, mean, median and max of ``column`` over the valid samples with a number (NaN excluded).
+
+        Streamed rows are read back from their file a row group at a time; the median is then found
+        by narrowing a histogram to the bin that holds it (exact, in bounded memory).
+        """
         if self.samples is not None:
             df = self.samples
-            return df.loc[df["valid"].to_numpy(bool), column].to_numpy(np.float64)
-        return self.valid_values.get(column, np.zeros(0))
+            x = df.loc[df["valid"].to_numpy(bool), column].to_numpy(np.float64)
+            x = x[~np.isnan(x)]
+            if not x.size:
+                return {"count": 0}
+            return {"count": int(x.size), "mean": float(x.mean()), "median": float(np.median(x)), "max": float(x.max())}
+        if self.rows_path is None:
+            return {"count": 0}
+        return _file_stats(self.rows_path, column)
 
     def summary(self) -> dict[str, Any]:
         stats = self.decode
@@ -447,23 +498,13 @@ class Pipeline:
         pre = open_stream(census, self.params, gnss=gnss, four_wd=four_wd, pto=pto, block_s=block_s or BLOCK_S)
         stream = self.stream(pre, padded=STREAM_ESTIMATE_ROWS)
         decoder = Decoder(dbc, self.params.can, keep_series=False)
-        force: list[np.ndarray] = []
-        sfc: list[np.ndarray] = []
-
-        def keep(rows: Columns) -> Columns:
-            v = np.asarray(rows["valid"], bool)
-            if v.any():
-                force.append(rows["F_d_kN"][v])
-                sfc.append(rows["sfc"][v])
-            return rows
-
         with ParquetRowGroupWriter(out, ESTIMATE_COLUMNS, DRAWBAR_UNITS) as writer:
             with tqdm(desc=f"estimate {name}", unit=" frames", unit_scale=True, disable=not progress) as bar:
                 for frames in iter_log(log, fmt=fmt, skip_bad=skip_bad, chunk_frames=chunk_frames):
                     stream.push(decoder.feed(frames))
-                    writer.write(keep(stream.pull(float(np.nanmax(frames.timestamp)))))
+                    writer.write(stream.pull(float(np.nanmax(frames.timestamp))))
                     bar.update(len(frames))
-            writer.write(keep(stream.finish()))
+            writer.write(stream.finish())
             decoder.finish()
             meta = {
                 "log": str(log),
@@ -472,18 +513,9 @@ class Pipeline:
                 "filter": pre.report.filter,
                 "streamed": True,
             }
-            result = DrawbarResult(
-                None,
-                decoded.stats,
-                pre.report,
-                stream.summary(),
-                meta,
-                {
-                    "F_d_kN": np.concatenate(force) if force else np.zeros(0),
-                    "sfc": np.concatenate(sfc) if sfc else np.zeros(0),
-                },
-            )
+            result = DrawbarResult(None, decoded.stats, pre.report, stream.summary(), meta)
             writer.meta = result.summary()
+        result.rows_path = Path(out)
         return result
 
 

@@ -157,7 +157,14 @@ def test_stream_log_equals_run_log(small_setup: tuple[Params, Pipeline, Path], t
     meta = json.loads(pq.read_schema(out).metadata[b"jaxcvt"])
     assert meta["estimate"]["valid"] == whole.estimate["valid"] and meta["units"]["F_d"] == "N"
     assert pq.read_schema(out).field("F_d").metadata[b"unit"] == b"N"
-    np.testing.assert_allclose(np.sort(got.valid("F_d_kN")), np.sort(whole.valid("F_d_kN")), rtol=1e-5, atol=1e-6)
+    for column in ("F_d_kN", "sfc"):
+        a, b = got.valid_stats(column), whole.valid_stats(column)
+        assert a["count"] == b["count"] > 100, column
+        for k in ("mean", "median", "max"):
+            assert abs(a[k] - b[k]) <= 1e-6 * abs(b[k]), (column, k)
+    # the file's median is exact: the streamed file's own values, sorted
+    x = df.loc[df["valid"], "F_d_kN"].dropna().to_numpy()
+    assert got.valid_stats("F_d_kN")["median"] == float(np.median(x))
     assert not list(tmp_path.glob(".*"))  # no scratch file left
 
 

@@ -95,8 +95,6 @@ def run_estimate(args: argparse.Namespace, out: Path | None = None) -> DrawbarRe
 
 def print_summary(result: DrawbarResult) -> None:
     """Valid samples, force and SFC statistics and flag counts of one log, on stdout."""
-    import numpy as np
-
     est = result.estimate
     if est["moving"]:
         share = f"{100.0 * est['valid_share_of_moving']:.1f} % of the {est['moving']} moving samples"
@@ -111,13 +109,12 @@ def print_summary(result: DrawbarResult) -> None:
     ignored = result.meta.get("table", {}).get("ignored", [])
     if ignored:
         print(f"  ignored columns (unknown): {', '.join(ignored)}")
-    f = result.valid("F_d_kN")
-    if f.size:
-        print(f"  drawbar force: mean {f.mean():.2f} kN, median {np.median(f):.2f} kN, max {f.max():.2f} kN")
-        sfc = result.valid("sfc")
-        sfc = sfc[~np.isnan(sfc)]  # NaN where the drawbar power is not positive
-        if sfc.size:
-            print(f"  SFC (vehicle, drawbar): median {np.median(sfc):.0f} g/kWh over {sfc.size} samples")
+    f = result.valid_stats("F_d_kN")
+    if f["count"]:
+        print(f"  drawbar force: mean {f['mean']:.2f} kN, median {f['median']:.2f} kN, max {f['max']:.2f} kN")
+        sfc = result.valid_stats("sfc")  # NaN where the drawbar power is not positive
+        if sfc["count"]:
+            print(f"  SFC (vehicle, drawbar): median {sfc['median']:.0f} g/kWh over {sfc['count']} samples")
     for name, count in est["flag_counts"].items():
         print(f"  {count:>9d} samples: {name}")
 
