@@ -465,7 +465,7 @@ class Pipeline:
         fmt: str | None = None,
         four_wd: str | None = None,
         pto: str | None = None,
-        chunk_frames: int = 1 << 20,
+        chunk_frames: int = 1 << 18,
         block_s: float | None = None,
         progress: bool = False,
     ) -> DrawbarResult:
