@@ -5,7 +5,8 @@ from the default in its loss scales, eta_gw and the precharge intercept), 8 free
 loss scales one by one, eta_OG, eta_gw, eta_m, the parasitic sum), fitted to the default machine on a
 coarse table grid (41 x 41 x 81: the table only gives the secant's start and the masks; the fit itself
 runs on the direct solver). ``calibrate_s``: loading the sessions (decode, preprocess, estimate) plus the
-fit, compile included (a cold process); ``jacobian_s``: the time spent in the exact Jacobian;
+fit, compile included (a fresh process; ``compilation_cache`` says whether JAX's on-disk cache of compiled
+programs already held them); ``jacobian_s``: the time spent in the exact Jacobian;
 ``sensitivity_s``: ``jaxcvt sensitivity``'s computation in the same process (its compile included).
 ``--quick``: 2-minute missions.
 """
@@ -50,12 +51,15 @@ def _coarse(text: str) -> str:
 
 def run(quick: bool = False) -> dict[str, Any]:
     jax.config.update("jax_enable_x64", True)
+    from jaxcvt.calibrate import enable_compilation_cache
     from jaxcvt.calibrate.fit import fit, load_session
     from jaxcvt.calibrate.sensitivity import sensitivity
     from jaxcvt.config import DEFAULT_PARAMS_PATH, load_params, load_params_text
     from jaxcvt.sim.run import simulate
     from jaxcvt.tables.build import build_or_load_cached
 
+    cache = enable_compilation_cache()
+    warm_cache = any(cache.iterdir())
     minutes = 2.0 if quick else 10.0
     text = DEFAULT_PARAMS_PATH.read_text()
     true_text = text
@@ -89,5 +93,6 @@ def run(quick: bool = False) -> dict[str, Any]:
         "training_minutes": 3 * minutes,
         "sensitivity_s": round(sensitivity_s, 3),
         "sensitivity_top": [r["key"] for r in sens["ranking"][:3]],
+        "compilation_cache": "warm" if warm_cache else "cold",
         "goal": "calibrate_s <= 60 s (30 min, 8 free), sensitivity_s <= 20 s, on the 2-core machine",
     }

@@ -57,8 +57,9 @@ CORRELATION_WARN = 0.95
 BLOCK = 60
 #: soft_l1 scale: near the measurement noise of wheel force transducers (docs/calibrate.md#robust-fitting).
 F_SCALE_N = 1000.0
-#: Samples per device call of the Jacobian (bounded memory).
-CHUNK = 2048
+#: Samples per device call of the Jacobian (bounded memory); a fit with more samples pads its last chunk to
+#: this size, so it compiles the Jacobian once (the compile is most of a fit's time).
+CHUNK = 1024
 #: Bits that leave a sample out of the fit: the solution's masking bits at lam* (judged again at every
 #: evaluation), no root, near a limit, and the estimate's own (low speed, slip outside Eq. 6, not finite).
 _UNUSABLE = BAD_BITS | NO_ROOT | NEAR_LIMIT | FLAG_LOW_SPEED | FLAG_SLIP_OUT_OF_DOMAIN | FLAG_NOT_FINITE
@@ -218,11 +219,11 @@ def _stack(sessions: Sequence[Session], dtype: Any) -> CalSample:
     )
 
 
-def _padded(samples: CalSample) -> tuple[CalSample, int]:
-    """``samples`` padded (with its last sample) to a power of two of at least 64: a handful of shapes, so
-    one process compiles the Jacobian a few times, not once per session length."""
+def _padded(samples: CalSample, size: int = 0) -> tuple[CalSample, int]:
+    """``samples`` padded (with its last sample) to ``size``, or to a power of two of at least 64: a handful
+    of shapes, so one process compiles the Jacobian a few times, not once per session length."""
     n = int(samples.T_ice.shape[0])
-    size = max(64, 1 << (n - 1).bit_length())
+    size = size or max(64, 1 << (n - 1).bit_length())
     if size == n:
         return samples, n
     return jax.tree.map(lambda v: jnp.concatenate([v, jnp.repeat(v[-1:], size - n, axis=0)]), samples), n
@@ -247,7 +248,9 @@ class _Evaluator:
             theta = jnp.asarray(self.space.theta(x), self.setup.prior.dtype)
             parts = []
             for a in range(0, self.n, CHUNK):
-                chunk, m = _padded(jax.tree.map(lambda v, a=a: v[a : a + CHUNK], self.samples))
+                chunk, m = _padded(
+                    jax.tree.map(lambda v, a=a: v[a : a + CHUNK], self.samples), CHUNK if self.n > CHUNK else 0
+                )
                 parts.append(tuple(np.asarray(p)[:m] for p in jacobian(self.setup, theta, self.A, chunk)))
             F = np.concatenate([p[0] for p in parts]).astype(np.float64)
             J = np.concatenate([p[1] for p in parts]).astype(np.float64)

@@ -57,8 +57,11 @@ def register(subparsers: Subparsers) -> None:
 def _enable_x64() -> None:
     import jax
 
+    from jaxcvt.calibrate import enable_compilation_cache
+
     # the fit's Jacobian and standard errors are taken in float64 (docs/calibrate.md)
     jax.config.update("jax_enable_x64", True)
+    enable_compilation_cache()
 
 
 def calibrate_handler(args: argparse.Namespace) -> int:
