@@ -131,3 +131,20 @@ def test_demo_calibration_step(short_run, cache_dir, tmp_path) -> None:
     assert key == "calibration" and numbers["test"]["after"]["samples"] > 0
     html = page.render()
     assert "Calibration on a machine with a known answer" in html and "<svg" in html
+
+
+def test_chunks_pad_to_few_shapes() -> None:
+    """A long fit pads every chunk to one size (one compile); short sessions to a power of two of at least 64."""
+    import jax.numpy as jnp
+
+    from jaxcvt.calibrate.diff import CalSample
+    from jaxcvt.calibrate.fit import _padded
+
+    def sample(n: int) -> CalSample:
+        f = jnp.arange(n, dtype=jnp.float64)
+        return CalSample(f, f, f, f, f, f > 1, f > 2, f, jnp.zeros(n, jnp.int32))
+
+    for n, size, want in ((10, 0, 64), (64, 0, 64), (65, 0, 128), (300, 1024, 1024), (1024, 1024, 1024)):
+        padded, m = _padded(sample(n), size)
+        assert m == n and padded.T_ice.shape == (want,)
+        assert float(padded.T_ice[-1]) == n - 1 and float(padded.T_ice[n - 1]) == n - 1  # padded with the last
