@@ -192,6 +192,8 @@ def _set(h5: h5py.File, name: str, index: tuple[int, int, int], value: float | b
     [
         (0, lambda h5: _set(h5, "stage2/T_u1", (3, 3, 50), np.nan)),
         (3, lambda h5: _set(h5, "stage3/omega_pin", (2, 4, 100), h5["stage3/omega_pin"][2, 4, 102])),
+        # a fold flagged (bit 512) where the engine drives: check 3 allows folds only in overrun
+        (3, lambda h5: _set(h5, "stage2/limits", (8, 4, 100), h5["stage2/limits"][8, 4, 100] | 512)),
         (4, lambda h5: _set(h5, "stage4/eta_total", (7, 5, 150), 1.02)),
         (5, lambda h5: _set(h5, "stage2/p", (8, 0, 20), 1.001 * h5["params"].attrs["p_max"])),
         (5, lambda h5: _set(h5, "stage3/T_ice_effective", (8, 8, 60), 0.5 * h5["axes/T_ice"][8])),

@@ -87,29 +87,19 @@ def _check_results(table: Path) -> dict[int, Any]:
 
 def _assert_checks(table: Path) -> None:
     results = _check_results(table)
-    failed = [f"{r.number} {r.name}: {r.detail}" for r in results.values() if r.passed is not True and r.number != 3]
+    failed = [f"{r.number} {r.name}: {r.detail}" for r in results.values() if r.passed is not True]
     assert not failed, failed
-    # KNOWN MODEL LIMITATION, reported (not hidden: `jaxcvt tables check` prints FAIL for check 3 on the
-    # shipped tables): in overrun near geared neutral (stage 1, T_ice -60..-30 N m, lam 0.8 -> 0.77) the
-    # leakage growing with the pressure lowers omega_pin faster than the swash raises it, so ~200 of
-    # millions of unlimited neighbour pairs are not increasing. This pins that the violations stay there
-    # (test_full_default_table_passes_check_3 is the check itself, a strict xfail).
-    r3 = results[3]
-    assert r3.figures["violations"] <= 1e-4 * r3.figures["pairs"], r3.detail
-    for where in r3.figures["where"]:
-        assert where.startswith("stage 1:"), r3.detail
-        T_hi = float(where.split("T_ice ")[1].split("..")[1].split(" ")[0])
-        assert T_hi < 0.0, f"non-monotone omega_pin outside overrun: {r3.detail}"
+    # light overrun near geared neutral (docs/model.md): the folds of omega_pin carry bit 512, only in
+    # overrun, in stage 1, on at most 0.01 % of the grid; outside them every unlimited pair increases
+    r3 = results[3].figures
+    assert r3["violations"] == 0 and r3["fold_driving"] == 0 and r3["fold_share"] <= 1e-4, results[3].detail
+    assert all(w.split(" at ")[1].startswith("stage 1:") for w in r3["fold_where"]), results[3].detail
 
 
 def test_full_default_table_passes_every_check(default_table: Path) -> None:
     _assert_checks(default_table)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="check 3: in overrun near geared neutral (stage 1, T_ice -60..-30 N m) omega_pin is not monotone in lam",
-)
 def test_full_default_table_passes_check_3(default_table: Path) -> None:
     assert _check_results(default_table)[3].passed is True
 

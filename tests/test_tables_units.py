@@ -19,7 +19,7 @@ from jaxcvt.config import load_params
 from jaxcvt.errors import TableError
 from jaxcvt.tables.engine import GridSolver, iter_stage_blocks
 from jaxcvt.tables.grid import grid_axes, lam_axis, omega_pin_axis
-from jaxcvt.tables.inverse import STAGE_OVERLAP, combine_stages, invert_stage
+from jaxcvt.tables.inverse import NOT_MONOTONE, STAGE_OVERLAP, combine_stages, fold_bits, fold_mask, invert_stage
 from jaxcvt.tables.store import INVERSE_FIELDS, STAGE_FIELDS, TableWriter, open_tables
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -208,6 +208,25 @@ def test_sharded_solve_over_two_cpu_devices_equals_one_device() -> None:
 
 
 # --------------------------------------------------------------------------- inverse
+
+
+def test_fold_mask_marks_every_point_of_a_dip_and_nothing_else() -> None:
+    w = np.array([[1.0, 2.0, 3.0, 2.5, 2.8, 3.5, 4.0], [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]])
+    free = np.ones_like(w, dtype=bool)
+    fold = fold_mask(w, free)
+    # 3.0 is reached again after the dip, 2.5 and 2.8 lie below the earlier peak; 3.5 climbs past it
+    np.testing.assert_array_equal(fold[0], [False, False, True, True, True, False, False])
+    assert not fold[1].any()
+    # a limited point takes no part (neither flagged nor compared)
+    free[0, 3] = False
+    np.testing.assert_array_equal(fold_mask(w, free)[0], [False, False, True, False, True, False, False])
+    # fold_bits reads the block on the ascending lam axis, in the stage's sweep order
+    lim = np.zeros((1, 2, 7), np.int32)
+    lim[0, 0, 3] = 4  # pressure limit
+    block = {"omega_pin": w[None, :, ::-1], "limits": lim[..., ::-1], "converged": np.ones((1, 2, 7), bool)}
+    bits = fold_bits(block, descending=True)[..., ::-1]
+    np.testing.assert_array_equal((bits[0, 0] & NOT_MONOTONE) != 0, [False, False, True, False, True, False, False])
+    assert bits[0, 0, 3] == 4 and not (bits[0, 1] & NOT_MONOTONE).any()
 
 
 def test_inverse_of_monotone_curves_recovers_lam() -> None:

@@ -31,7 +31,7 @@ from jaxcvt.hydro.snn import load_nets
 from jaxcvt.tables.dtypes import DEFAULT_TABLE_DTYPE
 from jaxcvt.tables.engine import BlockResult, GridSolver, iter_stage_blocks, to_device_dtype
 from jaxcvt.tables.grid import GridAxes, grid_axes, omega_pin_axis
-from jaxcvt.tables.inverse import combine_stages, invert_stage
+from jaxcvt.tables.inverse import combine_stages, fold_bits, invert_stage
 from jaxcvt.tables.store import FORMAT, FORMAT_VERSION, TableWriter, expected_digest, open_tables
 from jaxcvt.transmission.flags import limit_names
 from jaxcvt.transmission.layout import resolve_stages
@@ -236,7 +236,10 @@ def _solve_forward(
                 block_points=block_points,
                 on_block=bar.update,
             )
+            descending = {int(a["number"]): a["sweep"] == "descending" for a in stage_attrs}
             for block in blocks:
+                # bit 512 on the folds of omega_pin along the sweep (docs/model.md#light-overrun-near-geared-neutral)
+                block.fields["limits"] = fold_bits(block.fields, descending[block.stage])
                 tally.add(block.fields)
                 bg.put(block)
     finally:

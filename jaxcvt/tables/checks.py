@@ -9,7 +9,9 @@ comparison 7) it re-solves a subset of the same grid from the parameters stored 
 0. schema and integrity: every dataset present, no NaN or inf in a stored float;
 1. loss-free power balance ``|T_pin*w_pin - T_ice*w_ice|`` within 1e-5 relative wherever no limit acted;
 2. synchronous shifts (loss-free): pinion speed at the end of stage k equals that at the start of k+1 to 1e-6;
-3. ``w_pin`` strictly monotone along each stage's sweep wherever no limit acted (both neighbours);
+3. ``w_pin`` strictly monotone along each stage's sweep wherever no limit acted and no fold was flagged
+   (both neighbours without bits 1-8 and 512); the points with bit 512 all in overrun (T_ice < 0) and at
+   most 0.01 % of the grid;
 4. ``0 < eta_total <= 1`` at every converged, unlimited, forward-turning point with T_ice > 0, and the
    efficiency along ground speed has a valley at every shift (lower than the best point of both stages);
 5. no stored point beyond p_max, the unit speed limits or the wheel-torque limit; every point whose
@@ -43,6 +45,7 @@ from jaxcvt.transmission.flags import (
     LIMIT_BITS,
     MODE_MISMATCH,
     NOT_CONVERGED,
+    NOT_MONOTONE,
     PRESSURE,
     WHEEL_TORQUE,
 )
@@ -63,6 +66,8 @@ __all__ = [
 POWER_RTOL = 1e-5
 SYNC_RTOL = 1e-6
 CONVERGED_MIN = 0.999
+#: Largest share of the grid the folds of light overrun (bit 512) may cover.
+FOLD_SHARE_MAX = 1e-4
 DTYPE_RTOL = 1e-4
 #: Relative slack on the limits for rounding of the stored dtype.
 LIMIT_RTOL = {"float32": 4e-7, "float64": 1e-12}
@@ -197,42 +202,69 @@ class FiniteCheck:
 
 
 class MonotoneCheck:
-    """Check 3: omega_pin strictly increasing along each sweep between neighbouring unlimited points."""
+    """Check 3: omega_pin strictly increasing along each sweep between neighbouring unlimited points
+    outside the flagged folds; the folds (bit 512) only in overrun and on at most 0.01 % of the grid."""
 
     fields = ("omega_pin", "limits", "converged")
 
     def __init__(self, ctx: TableContext) -> None:
         self.ctx = ctx
-        self.n_viol = self.n_pairs = 0
+        self.n_viol = self.n_pairs = self.n_fold = self.n_fold_driving = self.n_points = 0
         self.where: list[str] = []
+        self.fold_where: list[str] = []
+
+    @staticmethod
+    def _span(ctx: TableContext, k: int, iT: np.ndarray, iW: np.ndarray, iL: np.ndarray) -> str:
+        lam_s = ctx.sweep(ctx.lam, k)
+        return (
+            f"stage {k}: T_ice {ctx.T_ice[iT].min():g}..{ctx.T_ice[iT].max():g} N m,"
+            f" omega_ice {ctx.omega_ice[iW].min():.4g}..{ctx.omega_ice[iW].max():.4g} rad/s,"
+            f" lam {lam_s[iL].min():g}..{lam_s[iL].max():g}"
+        )
 
     def add(self, k: int, f: Mapping[str, np.ndarray]) -> None:
         ctx = self.ctx
         w = ctx.sweep(f["omega_pin"].astype(np.float64), k)
-        fr = ctx.sweep(_free(f), k)
+        lim = ctx.sweep(f["limits"], k)
+        fold = (lim & NOT_MONOTONE) != 0
+        fr = ctx.sweep(_free(f), k) & ~fold
         pair = fr[..., 1:] & fr[..., :-1]
         bad = pair & (np.diff(w, axis=-1) <= 0.0)
         nb = int(np.count_nonzero(bad))
         self.n_viol += nb
         self.n_pairs += int(np.count_nonzero(pair))
+        self.n_points += int(w.size)
         if nb:
-            iT, _, iL = np.nonzero(bad)
-            lam_s = ctx.sweep(ctx.lam, k)
-            lam_lo = min(lam_s[iL].min(), lam_s[iL + 1].min())
-            lam_hi = max(lam_s[iL].max(), lam_s[iL + 1].max())
-            self.where.append(
-                f"stage {k}: {nb} at T_ice {ctx.T_ice[iT].min():g}..{ctx.T_ice[iT].max():g} N m,"
-                f" lam {lam_lo:g}..{lam_hi:g}"
-            )
+            iT, iW, iL = np.nonzero(bad)
+            self.where.append(f"{nb} pairs at " + self._span(ctx, k, iT, iW, np.concatenate([iL, iL + 1])))
+        nf = int(np.count_nonzero(fold))
+        if nf:
+            iT, iW, iL = np.nonzero(fold)
+            self.n_fold += nf
+            self.n_fold_driving += int(np.count_nonzero(ctx.T_ice[iT] >= 0.0))
+            self.fold_where.append(f"{nf} points at " + self._span(ctx, k, iT, iW, iL))
 
     def result(self) -> CheckResult:
+        share = self.n_fold / max(self.n_points, 1)
+        ok = self.n_viol == 0 and self.n_pairs > 0 and self.n_fold_driving == 0 and share <= FOLD_SHARE_MAX
         return CheckResult(
             3,
             "w_pin strictly monotone along each sweep",
-            self.n_viol == 0 and self.n_pairs > 0,
-            f"{self.n_viol} of {self.n_pairs} neighbouring unlimited pairs not increasing"
-            + (f" ({'; '.join(self.where)})" if self.where else ""),
-            {"violations": self.n_viol, "pairs": self.n_pairs, "where": self.where},
+            ok,
+            f"{self.n_viol} of {self.n_pairs} neighbouring unlimited pairs outside the folds not increasing"
+            + (f" ({'; '.join(self.where)})" if self.where else "")
+            + f"; {self.n_fold} points ({share * 100:.4f} % of the grid, at most {FOLD_SHARE_MAX * 100:g} %)"
+            f" in folds flagged 512, {self.n_fold_driving} of them with T_ice >= 0"
+            + (f" ({'; '.join(self.fold_where)})" if self.fold_where else ""),
+            {
+                "violations": self.n_viol,
+                "pairs": self.n_pairs,
+                "where": self.where,
+                "fold_points": self.n_fold,
+                "fold_share": share,
+                "fold_driving": self.n_fold_driving,
+                "fold_where": self.fold_where,
+            },
         )
 
 

@@ -10,9 +10,11 @@ interpolation onto a uniform pinion-speed axis. Rules (``docs/tables.md``):
   (inclusive); the bracketing forward points give lam, T_pin, eta_total and p by linear
   interpolation in omega_pin, ``converged`` is the AND and ``limits`` the OR of their flags
   (only the exact node's flags where the node falls on a grid point);
-* where a curve is not monotone (possible only where a limit acted, and counted by the
-  checker) its running maximum is inverted: the first lam along the sweep that reaches a speed
-  is kept;
+* where a curve is not monotone its running maximum is inverted: the first lam along the sweep
+  that reaches a speed is kept. Between unlimited points that happens only in light overrun near
+  geared neutral (docs/model.md, "Light overrun"): :func:`fold_mask` finds those folds when the
+  forward tables are built, their points carry bit 512 (NOT_MONOTONE), and so does every node
+  they bracket;
 * where two or more stages cover a node (near a shift, with losses), the lowest stage is kept
   and bit 64 (STAGE_OVERLAP) is set;
 * nodes no stage reaches are NaN, stage 0, converged false, limits 0.
@@ -28,9 +30,39 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from jaxtyping import Float
 
-from jaxcvt.transmission.flags import STAGE_OVERLAP
+from jaxcvt.transmission.flags import LIMIT_BITS, NOT_MONOTONE, STAGE_OVERLAP
 
-__all__ = ["STAGE_OVERLAP", "combine_stages", "invert_stage"]
+__all__ = ["NOT_MONOTONE", "STAGE_OVERLAP", "combine_stages", "fold_bits", "fold_mask", "invert_stage"]
+
+
+def fold_mask(omega_pin: Float[np.ndarray, "... nS"], free: np.ndarray) -> np.ndarray:
+    """The points of the non-monotone folds of each curve, given in sweep order along the last axis.
+
+    Only ``free`` points (converged, no limit acted) take part; limited points are where the limit
+    branches legitimately bend the curve and are flagged by their own bits. A free point is in a fold
+    unless its pinion speed is above every earlier free point's and below every later one's, i.e.
+    unless it is the only free point of its curve at that speed: for a curve that dips, that is every
+    point from the first one the dip falls back below to the point where the curve climbs past its
+    earlier peak. On a curve without a dip no point is in a fold; removing the fold points leaves
+    every pair of neighbouring free points strictly increasing (check 3).
+    """
+    w = np.where(free, np.asarray(omega_pin, dtype=np.float64), np.nan)
+    before = np.maximum.accumulate(np.where(free, w, -np.inf), axis=-1)
+    before = np.concatenate([np.full((*w.shape[:-1], 1), -np.inf), before[..., :-1]], axis=-1)
+    after = np.minimum.accumulate(np.where(free, w, np.inf)[..., ::-1], axis=-1)[..., ::-1]
+    after = np.concatenate([after[..., 1:], np.full((*w.shape[:-1], 1), np.inf)], axis=-1)
+    with np.errstate(invalid="ignore"):
+        return free & ~((w > before) & (w < after))
+
+
+def fold_bits(fields: Mapping[str, np.ndarray], descending: bool) -> np.ndarray:
+    """``limits`` of a solved block (rows, nW, nL on the ascending lam axis) with bit 512 on its folds."""
+    lim = np.asarray(fields["limits"], dtype=np.int32)
+    free = ((lim & LIMIT_BITS) == 0) & np.asarray(fields["converged"], dtype=bool)
+    w = np.asarray(fields["omega_pin"])
+    fold = fold_mask(w[..., ::-1], free[..., ::-1])[..., ::-1] if descending else fold_mask(w, free)
+    return np.where(fold, lim | NOT_MONOTONE, lim).astype(np.int32)
+
 
 _FLOAT_FIELDS = ("T_pin", "eta_total", "p")
 

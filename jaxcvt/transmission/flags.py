@@ -113,9 +113,9 @@ FLAG_NOT_FINITE: Final[int] = EstimateFlag.NOT_FINITE.value
 ESTIMATE_BITS: Final[int] = sum(f.value for f in EstimateFlag)
 
 #: Table bits that mask an estimated sample: a limit acted, the pinion turned backwards, no
-#: convergence, or no physical solution. Bit 16 (a net input at its map's edge) and bit 64 (lower
-#: stage kept) only inform.
-MASKING_TABLE_BITS: Final[int] = LIMIT_BITS | BACKWARDS | NOT_CONVERGED | MODE_MISMATCH
+#: convergence, no physical solution, or an ambiguous inverse (bit 512). Bit 16 (a net input at its
+#: map's edge) and bit 64 (lower stage kept) only inform.
+MASKING_TABLE_BITS: Final[int] = LIMIT_BITS | BACKWARDS | NOT_CONVERGED | MODE_MISMATCH | NOT_MONOTONE
 
 #: table bit -> short description (the bits the solver and the inverse table set).
 FLAG_NAMES: dict[int, str] = {
@@ -129,6 +129,8 @@ FLAG_NAMES: dict[int, str] = {
     NOT_CONVERGED: "the iteration reached max_iter without meeting the stopping rule",
     MODE_MISMATCH: "a power direction of the solved state contradicts the mode fixed from the loss-free solution"
     " (U1 pump/motor, OG, or a planetary member); the static model has no consistent solution there",
+    NOT_MONOTONE: "omega_pin not monotone along the sweep: inverse ambiguous (a fold of light overrun near"
+    " geared neutral; the point keeps its solved values, the inverse keeps the first lam along the sweep)",
 }
 
 
