@@ -17,7 +17,7 @@ from jaxcvt.config import Params, load_params_text
 from jaxcvt.errors import TableError
 from jaxcvt.tables.build import build_or_load_cached, build_tables, table_digest
 from jaxcvt.tables.checks import DTYPE_FLOORS, STANDSTILL_OMEGA_PIN, run_checks
-from jaxcvt.tables.store import INVERSE_FIELDS, ROOT_ATTRS, STAGE_FIELDS, open_tables
+from jaxcvt.tables.store import INVERSE_FIELDS, ROOT_ATTRS, STAGE_FIELDS, open_tables, solver_code
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT = ROOT / "tables" / "default.toml"
@@ -257,6 +257,22 @@ def test_provenance_of_a_real_table(build: Callable[..., Path]) -> None:
         assert table_digest(shaped) != table_digest(small_params(DEFAULT)), (section, key)
         with pytest.raises(TableError, match="built for other parameters"):
             open_tables(path, shaped)
+
+
+def test_a_table_of_other_solver_code_is_refused_and_rebuilt(tmp_path: Path) -> None:
+    params = small_params(DEFAULT, n=3)
+    path = build_or_load_cached(params, tmp_path, lossless=True)
+    with h5py.File(path, "r") as h5:
+        assert h5.attrs["solver_code"] == solver_code() and solver_code().startswith(h5.attrs["jaxcvt_version"])
+    with h5py.File(path, "a") as h5:
+        h5.attrs["solver_code"] = "0.0+0000000000000000"
+    with pytest.raises(TableError, match="built by other solver code"):
+        open_tables(path, params)
+    open_tables(path, params, allow_mismatch=True).close()
+    again = build_or_load_cached(params, tmp_path, lossless=True)
+    assert again == path
+    with h5py.File(again, "r") as h5:
+        assert h5.attrs["solver_code"] == solver_code()
 
 
 def test_build_or_load_cached_builds_once(tmp_path: Path) -> None:

@@ -32,7 +32,7 @@ from jaxcvt.tables.dtypes import DEFAULT_TABLE_DTYPE
 from jaxcvt.tables.engine import BlockResult, GridSolver, iter_stage_blocks, to_device_dtype
 from jaxcvt.tables.grid import GridAxes, grid_axes, omega_pin_axis
 from jaxcvt.tables.inverse import combine_stages, fold_bits, invert_stage
-from jaxcvt.tables.store import FORMAT, FORMAT_VERSION, TableWriter, expected_digest, open_tables
+from jaxcvt.tables.store import FORMAT, FORMAT_VERSION, TableWriter, expected_digest, open_tables, solver_code
 from jaxcvt.transmission.flags import limit_names
 from jaxcvt.transmission.layout import resolve_stages
 from jaxcvt.transmission.model import STEPPER, make_model
@@ -197,6 +197,7 @@ def _root_attrs(
         "format": FORMAT,
         "format_version": np.int32(FORMAT_VERSION),
         "jaxcvt_version": __version__,
+        "solver_code": solver_code(),
         "params_toml": params.text,
         "params_source": str(params.source),
         "params_sha256": digest,
@@ -390,7 +391,8 @@ def build_or_load_cached(
     """Path of a table for ``params`` in ``cache_dir``, building it first if none matches.
 
     Files are named by the parameter hash (``<sha256[:16]>-<dtype>[-lossless].h5``); a file lock
-    makes concurrent callers (test workers, parallel commands) build once and share it.
+    makes concurrent callers (test workers, parallel commands) build once and share it. A cached file
+    built for other parameters or nets, or by other solver code (``solver_code``), is rebuilt.
     """
     digest = table_digest(params, lossless=lossless, nets_dir=nets_dir)
     cache = Path(cache_dir)

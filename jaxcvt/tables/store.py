@@ -19,6 +19,8 @@ reader never sees half a table. Reading never executes anything from the file.
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -28,6 +30,7 @@ from typing import Any, Literal, NamedTuple
 import h5py
 import numpy as np
 
+from jaxcvt import __version__
 from jaxcvt.errors import TableError
 from jaxcvt.hydro.netfile import nets_digest
 
@@ -36,6 +39,7 @@ __all__ = [
     "FORMAT_VERSION",
     "INVERSE_FIELDS",
     "ROOT_ATTRS",
+    "SOLVER_SOURCES",
     "STAGE_ATTRS",
     "STAGE_FIELDS",
     "FieldSpec",
@@ -43,6 +47,7 @@ __all__ = [
     "Tables",
     "expected_digest",
     "open_tables",
+    "solver_code",
 ]
 
 FORMAT = "jaxcvt-tables"
@@ -270,6 +275,38 @@ class TableWriter:
 
 # --------------------------------------------------------------------------- reading
 
+#: The sources whose code decides a table's content (the solver, the grid, the engine, the build, the
+#: inverse, the file layout, the nets' evaluation), relative to the package. ``solver_code`` hashes them.
+SOLVER_SOURCES = (
+    "transmission/model.py",
+    "transmission/layout.py",
+    "transmission/flags.py",
+    "transmission/stopping.py",
+    "transmission/summary.py",
+    "tables/engine.py",
+    "tables/build.py",
+    "tables/inverse.py",
+    "tables/grid.py",
+    "tables/store.py",
+    "tables/dtypes.py",
+    "hydro/snn.py",
+)
+
+
+@functools.cache
+def solver_code() -> str:
+    """The solver's code identity: ``<jaxcvt version>+<SHA-256 of SOLVER_SOURCES, first 16 hex digits>``.
+
+    Stored as the root attribute ``solver_code`` of every table; a table whose code identity differs
+    from the running jaxcvt's is refused by :func:`open_tables` with parameters (and rebuilt by the
+    table cache), so a changed solver never meets a table an older one wrote.
+    """
+    root = Path(__file__).resolve().parent.parent
+    h = hashlib.sha256()
+    for rel in SOLVER_SOURCES:
+        h.update(rel.encode() + b"\0" + (root / rel).read_bytes() + b"\0")
+    return f"{__version__}+{h.hexdigest()[:16]}"
+
 
 def expected_digest(params: Any, nets_dir: str | Path | None = None, *, lossless: bool = False) -> str:
     """The ``params_sha256`` a table built from ``params`` and the nets in ``nets_dir`` carries.
@@ -405,11 +442,17 @@ def open_tables(
             lossless = bool(tables.attrs["lossless"])
             want = digest if digest is not None else expected_digest(params, nets_dir, lossless=lossless)
             have = str(tables.attrs["params_sha256"])
+            rebuild = f"rebuild with 'jaxcvt tables build --params {getattr(params, 'source', 'FILE')} --out {p}'"
             if want != have:
                 raise TableError(
                     f"{p}: built for other parameters or nets (params_sha256 {have[:12]}..., the parameters in use"
-                    f" from {getattr(params, 'source', '?')} give {want[:12]}...); rebuild with 'jaxcvt tables build"
-                    f" --params {getattr(params, 'source', 'FILE')} --out {p}' or pass --allow-mismatch"
+                    f" from {getattr(params, 'source', '?')} give {want[:12]}...); {rebuild} or pass --allow-mismatch"
+                )
+            code = str(tables.attrs.get("solver_code", "none (written before jaxcvt recorded it)"))
+            if code != solver_code():
+                raise TableError(
+                    f"{p}: built by other solver code (solver_code {code}, this jaxcvt is {solver_code()});"
+                    f" {rebuild} or pass --allow-mismatch"
                 )
     except BaseException:
         h5.close()
