@@ -187,6 +187,13 @@ def _set(h5: h5py.File, name: str, index: tuple[int, int, int], value: float | b
     ds[...] = a
 
 
+def _power_gain(h5: h5py.File, stage: int, index: tuple[int, int, int], ratio: float) -> None:
+    """Set T_pin at one point so that T_pin * omega_pin = ratio * T_ice_effective * omega_ice."""
+    g = h5[f"stage{stage}"]
+    P_in = float(g["T_ice_effective"][index]) * float(h5["axes/omega_ice"][index[1]])
+    _set(h5, f"stage{stage}/T_pin", index, ratio * P_in / float(g["omega_pin"][index]))
+
+
 @pytest.mark.parametrize(
     ("number", "plant"),
     [
@@ -194,7 +201,10 @@ def _set(h5: h5py.File, name: str, index: tuple[int, int, int], value: float | b
         (3, lambda h5: _set(h5, "stage3/omega_pin", (2, 4, 100), h5["stage3/omega_pin"][2, 4, 102])),
         # a fold flagged (bit 512) where the engine drives: check 3 allows folds only in overrun
         (3, lambda h5: _set(h5, "stage2/limits", (8, 4, 100), h5["stage2/limits"][8, 4, 100] | 512)),
-        (4, lambda h5: _set(h5, "stage4/eta_total", (7, 5, 150), 1.02)),
+        # check 4 recomputes the efficiency from the torques and speeds: a stored eta_total is not trusted
+        (4, lambda h5: _power_gain(h5, 4, (7, 5, 150), 1.02)),
+        # more power out than in, in overrun (P_ice < 0: the pinion must put in more than the engine gets)
+        (4, lambda h5: _power_gain(h5, 2, (0, 4, 100), 0.98)),
         (5, lambda h5: _set(h5, "stage2/p", (8, 0, 20), 1.001 * h5["params"].attrs["p_max"])),
         (5, lambda h5: _set(h5, "stage3/T_ice_effective", (8, 8, 60), 0.5 * h5["axes/T_ice"][8])),
         (6, lambda h5: _set(h5, "stage1/converged", (4, 4, 4), False)),
@@ -208,6 +218,38 @@ def test_checker_catches_a_planted_violation(
     bad = _plant(build(), tmp_path / "bad.h5", plant)
     results = {r.number: r for r in run_checks(bad, recompute=False)}
     assert results[number].passed is False, results[number].detail
+
+
+@pytest.mark.parametrize(
+    ("number", "plant"),
+    [
+        # check 1 on a loss-free table: one unlimited point off the power balance by 0.1 %
+        (1, lambda h5: _set(h5, "stage2/T_pin", (4, 4, 100), 1.001 * h5["stage2/T_pin"][4, 4, 100])),
+        # check 2: stage 1 ends (lam = -1, the first entry of the ascending axis) 0.1 % faster than stage 2 starts
+        (2, lambda h5: _set(h5, "stage1/omega_pin", (4, 4, 0), 1.001 * h5["stage1/omega_pin"][4, 4, 0])),
+    ],
+)
+def test_lossfree_checks_catch_a_planted_violation(
+    build: Callable[..., Path], tmp_path: Path, number: int, plant: Callable[[h5py.File], None]
+) -> None:
+    path = build(dtype="float64", lossless=True)
+    assert {r.number: r.passed for r in run_checks(path, recompute=False)}[number] is True
+    bad = _plant(path, tmp_path / "bad.h5", plant)
+    results = {r.number: r for r in run_checks(bad, recompute=False)}
+    assert results[number].passed is False, results[number].detail
+
+
+def test_dtype_check_catches_a_planted_solver_change(build: Callable[..., Path], tmp_path: Path) -> None:
+    """Check 7 re-solves a sample in the other dtype: a table whose pinion speeds are 1 % off fails it."""
+
+    def scale(h5: h5py.File) -> None:
+        for k in range(1, 5):
+            ds = h5[f"stage{k}/omega_pin"]
+            ds[...] = 1.01 * ds[...]
+
+    bad = _plant(build(), tmp_path / "bad.h5", scale)
+    results = {r.number: r for r in run_checks(bad, n_sub=3, n_sample=200)}
+    assert results[7].passed is False, results[7].detail
 
 
 @pytest.mark.parametrize(

@@ -122,6 +122,38 @@ def test_full_dual_stage_table_passes_every_check(dual_table: Path) -> None:
     _assert_checks(dual_table)
 
 
+def test_golden_points_agree_with_the_reference_solver() -> None:
+    """A fifth of the golden points against the plain-Python float64 reference solver, not a previous build:
+    a solver change that moved the table and the golden file together would still be caught here."""
+    import jax.numpy as jnp
+
+    from jaxcvt.hydro.snn import load_nets
+    from jaxcvt.tables.checks import DTYPE_FLOORS, DTYPE_RTOL, STANDSTILL_OMEGA_PIN
+    from jaxcvt.transmission.flags import LIMIT_BITS
+    from jaxcvt.transmission.reference import numpy_nets, solve_point_reference
+
+    params = load_params(DEFAULT)
+    nets = numpy_nets(load_nets(dtype=jnp.float64))
+    _, rows = _read_golden()
+    n_cmp = 0
+    worst = dict.fromkeys(DTYPE_FLOORS, 0.0)
+    for r in rows[::5]:
+        T_ice = float(r["T_ice"])
+        ref = solve_point_reference(params, nets, T_ice, float(r["omega_ice"]), float(r["lam"]), int(r["stage"]) - 1)
+        assert (int(r["limits"]) & LIMIT_BITS) == (int(ref["limits"]) & LIMIT_BITS), (r, ref)
+        # compared as check 7 compares float32 with float64: converged in both, away from the standstill
+        if not (int(r["converged"]) and ref["converged"]) or abs(float(r["omega_pin"])) < STANDSTILL_OMEGA_PIN:
+            continue
+        n_cmp += 1
+        for name, floor in DTYPE_FLOORS.items():
+            if name == "eta_total" and T_ice <= 0.0:
+                continue  # in overrun eta_total divides by the few N m the pressure limit leaves
+            a, b = float(r[name]), float(ref[name])
+            worst[name] = max(worst[name], abs(a - b) / max(abs(a), abs(b), floor))
+    assert n_cmp >= 80
+    assert max(worst.values()) <= DTYPE_RTOL, worst
+
+
 def test_golden_file_is_well_formed() -> None:
     meta, rows = _read_golden()
     assert {"params_sha256", "dtype"} <= set(meta) and meta["dtype"] == "float32"

@@ -12,7 +12,9 @@ comparison 7) it re-solves a subset of the same grid from the parameters stored 
 3. ``w_pin`` strictly monotone along each stage's sweep wherever no limit acted and no fold was flagged
    (both neighbours without bits 1-8 and 512); the points with bit 512 all in overrun (T_ice < 0) and at
    most 0.01 % of the grid;
-4. ``0 < eta_total <= 1`` at every converged, unlimited, forward-turning point with T_ice > 0, and the
+4. the efficiency recomputed from the stored torques and speeds (``T_pin * w_pin`` over
+   ``T_ice_effective * w_ice``) in (0, 1] at every converged, unlimited, forward-turning point with
+   T_ice > 0; with losses no converged forward point gives out more power than it takes in; the
    efficiency along ground speed has a valley at every shift (lower than the best point of both stages);
 5. no stored point beyond p_max, the unit speed limits or the wheel-torque limit; every point whose
    transmitted torque was reduced carries bit 4 or 8; a point with bit 4 (and not 8) sits at |p| = p_max;
@@ -64,6 +66,9 @@ __all__ = [
 ]
 
 POWER_RTOL = 1e-5
+#: Check 4: with losses the pinion may not deliver more power than the engine gives, up to rounding of the
+#: stored dtype (relative to |P_ice|, floor 1 N m times the engine speed).
+POWER_GAIN_RTOL = 1e-6
 SYNC_RTOL = 1e-6
 CONVERGED_MIN = 0.999
 #: Largest share of the grid the folds of light overrun (bit 512) may cover.
@@ -269,16 +274,20 @@ class MonotoneCheck:
 
 
 class EfficiencyCheck:
-    """Check 4: 0 < eta_total <= 1 at converged, unlimited, forward, physical points with T_ice > 0; a
-    valley at every shift along the sweep at the 60 %-torque row and the middle engine speed."""
+    """Check 4: the efficiency recomputed from the stored torques and speeds, ``T_pin * omega_pin`` over
+    ``T_ice_effective * omega_ice`` (not the stored ``eta_total``), in (0, 1] at converged, unlimited,
+    forward, physical points with T_ice > 0; with losses, no converged forward physical point (limited or
+    not, driving or in overrun) gives out more power than it takes in; a valley at every shift along the
+    sweep at the 60 %-torque row and the middle engine speed."""
 
-    fields = ("omega_pin", "eta_total", "limits", "converged")
+    fields = ("omega_pin", "T_pin", "T_ice_effective", "limits", "converged")
 
     def __init__(self, ctx: TableContext) -> None:
         self.ctx = ctx
-        self.n_viol = self.n = self.n_backwards = self.n_mismatch = 0
+        self.n_viol = self.n = self.n_backwards = self.n_mismatch = self.n_power = self.n_gain = 0
+        self.worst_gain = -math.inf
         self.eta_min, self.eta_max = math.inf, -math.inf
-        self.curves: list[np.ndarray] = []  # eta_total along the sweep at the check row, per stage
+        self.curves: list[np.ndarray] = []  # eta along the sweep at the check row, per stage
         self.it_row = int(np.argmin(np.abs(ctx.T_ice - 0.6 * ctx.T_ice.max())))
         self.iw_row = int(np.argmin(np.abs(ctx.omega_ice - ctx.omega_ice.mean())))
 
@@ -289,14 +298,25 @@ class EfficiencyCheck:
         # bit 256: the solver found no state consistent with its modes (not physical): flagged, counted
         physical = (lim & MODE_MISMATCH) == 0
         self.n_mismatch += int(np.count_nonzero(~physical))
+        w_ice = self.ctx.omega_ice[None, :, None]
+        P_in = f["T_ice_effective"].astype(np.float64) * w_ice
+        P_out = f["T_pin"].astype(np.float64) * f["omega_pin"].astype(np.float64)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            eta = np.where(P_in == 0.0, 0.0, P_out / np.where(P_in == 0.0, 1.0, P_in))
         sel = _free(f) & fwd & physical & (self.ctx.T_ice[:, None, None] > 0.0) & (f["omega_pin"] > 0.0)
-        eta = f["eta_total"].astype(np.float64)
         eta_hi = 1.0 + POWER_RTOL if self.ctx.lossless else 1.0  # loss-free: 1 up to rounding
         self.n_viol += int(np.count_nonzero(sel & ~((eta > 0.0) & (eta <= eta_hi))))
         self.n += int(np.count_nonzero(sel))
         if sel.any():
             self.eta_min = min(self.eta_min, float(eta[sel].min()))
             self.eta_max = max(self.eta_max, float(eta[sel].max()))
+        if not self.ctx.lossless:
+            every = f["converged"] & fwd & physical
+            gain = (P_out - P_in) / np.maximum(np.abs(P_in), FLOORS["T_ice_effective"] * w_ice)
+            self.n_power += int(np.count_nonzero(every))
+            self.n_gain += int(np.count_nonzero(every & (gain > POWER_GAIN_RTOL)))
+            if every.any():
+                self.worst_gain = max(self.worst_gain, float(gain[every].max()))
         self.curves.append(self.ctx.sweep(eta[self.it_row, self.iw_row], k))
 
     def result(self) -> CheckResult:
@@ -305,18 +325,28 @@ class EfficiencyCheck:
                 4,
                 "0 < eta_total <= 1",
                 self.n_viol == 0,
-                f"loss-free table: eta_total in [{self.eta_min:.6g}, {self.eta_max:.6g}] on {self.n} points;"
-                " bell/valley not applicable",
+                f"loss-free table: T_pin w_pin / (T_ice_effective w_ice) in [{self.eta_min:.6g}, {self.eta_max:.6g}]"
+                f" on {self.n} points; bell/valley not applicable",
             )
         valley_detail, valley_ok = _valley(self.curves)
         return CheckResult(
             4,
-            "0 < eta_total <= 1, valley at the shifts",
-            self.n_viol == 0 and self.n > 0 and valley_ok,
-            f"{self.n_viol} of {self.n} converged unlimited forward points outside (0, 1] (range"
-            f" [{self.eta_min:.4g}, {self.eta_max:.4g}]); {self.n_backwards} points flagged backwards and"
-            f" {self.n_mismatch} flagged mode-mismatch (256), not counted; {valley_detail}",
-            {"violations": self.n_viol, "n": self.n, "eta_min": self.eta_min, "eta_max": self.eta_max},
+            "0 < eta_total <= 1, no power gain, valley at the shifts",
+            self.n_viol == 0 and self.n > 0 and valley_ok and self.n_gain == 0 and self.n_power > 0,
+            f"efficiency recomputed as T_pin w_pin / (T_ice_effective w_ice): {self.n_viol} of {self.n} converged"
+            f" unlimited forward points outside (0, 1] (range [{self.eta_min:.4g}, {self.eta_max:.4g}]);"
+            f" {self.n_gain} of {self.n_power} converged forward points give out more power than they take in"
+            f" (largest (P_pin - P_ice)/|P_ice| {self.worst_gain:.3g}, slack {POWER_GAIN_RTOL:g});"
+            f" {self.n_backwards} points flagged backwards and {self.n_mismatch} flagged mode-mismatch (256),"
+            f" not counted; {valley_detail}",
+            {
+                "violations": self.n_viol,
+                "n": self.n,
+                "eta_min": self.eta_min,
+                "eta_max": self.eta_max,
+                "power_gain": self.n_gain,
+                "n_power": self.n_power,
+            },
         )
 
 
