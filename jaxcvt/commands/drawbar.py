@@ -41,8 +41,8 @@ def register(subparsers: Subparsers) -> None:
 def streams(args: argparse.Namespace) -> bool:
     """Whether ``jaxcvt drawbar`` streams this log (``--stream``; a decoded table or ``--causal`` never does)."""
     mode = getattr(args, "stream", "off")
-    if mode == "off" or args.causal or args.columns is not None:
-        return False
+    if mode == "off" or args.causal or args.columns is not None or not Path(args.log).is_file():
+        return False  # a missing log: the whole-log path says what is wrong
     from jaxcvt.exports import is_table
 
     if is_table(args.log):
