@@ -137,10 +137,6 @@ def write_drawbar_report(
     ``summary`` is :meth:`jaxcvt.pipeline.DrawbarResult.summary`; ``error``: the estimate failed
     (``samples`` is None) and the report says why.
     """
-    import matplotlib.pyplot as plt
-
-    from jaxcvt.analysis.fleet_figures import FIGURE_CAPTIONS, fig9_frequency, fig10_sfc, sfc_distributions
-
     html_path, json_path = drawbar_report_paths(parquet)
     if samples is None:
         samples = pd.DataFrame({c: np.zeros(0) for c in ("time", "F_d", "V_grd", "slip", "sfc", "P_drawbar")})
@@ -150,8 +146,7 @@ def write_drawbar_report(
     if error is not None:
         data["nothing_to_show"] = error
     log = str(summary.get("log", ""))
-    n = data["samples"]
-    provenance.warn_estimate(n, data["valid"], data["mask_reasons"], summary.get("prep") or {})
+    provenance.warn_estimate(data["samples"], data["valid"], data["mask_reasons"], summary.get("prep") or {})
     if not data["sfc_engine_available"]:
         provenance.warn("engine SFC is not in this estimate's output (no sfc_engine column): its distribution is empty")
     if data["nothing_to_show"]:
@@ -160,6 +155,19 @@ def write_drawbar_report(
     page = Page(
         f"Drawbar report: {Path(log).name or 'log'}", "drawbar", f"{log} · {fmt(data['duration_s'] / 60, '-', 1)} min"
     )
+    _summary_section(page, data)
+    _time_section(page, samples, data, params)
+    _map_section(page, data, agg, edges)
+    _masks_section(page, data)
+    _sfc_section(page, data, agg, edges)
+    doc = {**data, "log": log, "estimate": clean_json(summary), "provenance": provenance.as_json()}
+    write_json(json_path, doc)
+    page.write(html_path, provenance.html())
+    return [html_path, json_path]
+
+
+def _summary_section(page: Page, data: dict[str, Any]) -> None:
+    """The headline figures of the log."""
     s = page.section("Summary", "summary")
     if data["nothing_to_show"]:
         s.note(f"Nothing to show: {data['nothing_to_show']}.", "empty")
@@ -194,11 +202,27 @@ def write_drawbar_report(
         ]
     )
 
+
+class _ColumnOrNaN:
+    """A column of the samples as float64, NaN where the estimate has no such column."""
+
+    def __init__(self, samples: pd.DataFrame) -> None:
+        self.samples = samples
+
+    def __call__(self, column: str) -> np.ndarray:
+        if column in self.samples:
+            return self.samples[column].to_numpy(np.float64)
+        return np.full(len(self.samples), np.nan)
+
+
+def _time_section(page: Page, samples: pd.DataFrame, data: dict[str, Any], params: Any) -> None:
+    """Force, slip, vehicle SFC and speed over time (interactive)."""
     s = page.section("Over time", "time")
+    n = data["samples"]
     if n:
         t = samples["time"].to_numpy(np.float64)
         ok = samples["valid"].to_numpy(bool)
-        g = lambda c: samples[c].to_numpy(np.float64) if c in samples else np.full(n, np.nan)  # noqa: E731
+        g = _ColumnOrNaN(samples)
         panels = [
             Panel("drawbar force", [Series("F_d (valid)", np.where(ok, g("F_d"), np.nan), "kN")]),
             Panel("slip", [Series("slip, Eq. (7)", g("slip"), "percent")]),
@@ -222,6 +246,13 @@ def write_drawbar_report(
     else:
         s.note("No sample to draw: " + str(data["nothing_to_show"]) + ".", "empty")
 
+
+def _map_section(page: Page, data: dict[str, Any], agg: Any, edges: Any) -> None:
+    """The force-speed map of the log (Figs. 9 and 10 on the fleet's edges) and what lies outside it."""
+    import matplotlib.pyplot as plt
+
+    from jaxcvt.analysis.fleet_figures import FIGURE_CAPTIONS, fig9_frequency, fig10_sfc
+
     s = page.section("Force-speed map", "map")
     figs = {
         "fig9_frequency": fig9_frequency(
@@ -242,12 +273,22 @@ def write_drawbar_report(
         for f in figs.values():
             plt.close(f)
 
+
+def _masks_section(page: Page, data: dict[str, Any]) -> None:
+    """Every mask reason with its count."""
     s = page.section("Mask reasons", "masks")
     s.p(
         "Every flag that occurred, with the number of samples that carry it (a sample may carry several). "
         "Masked samples have no force and no SFC (docs/estimate.md, 'What is never given a number')."
     )
     mask_reasons_table(s, data["mask_reasons"])
+
+
+def _sfc_section(page: Page, data: dict[str, Any], agg: Any, edges: Any) -> None:
+    """The engine and vehicle SFC distributions."""
+    import matplotlib.pyplot as plt
+
+    from jaxcvt.analysis.fleet_figures import FIGURE_CAPTIONS, sfc_distributions
 
     s = page.section("SFC distributions", "sfc")
     ranges = {
@@ -259,8 +300,3 @@ def write_drawbar_report(
         add_figures(s, {"sfc_distributions": fig}, FIGURE_CAPTIONS, "drawbar")
     finally:
         plt.close(fig)
-
-    doc = {**data, "log": log, "estimate": clean_json(summary), "provenance": provenance.as_json()}
-    write_json(json_path, doc)
-    page.write(html_path, provenance.html())
-    return [html_path, json_path]
