@@ -15,7 +15,7 @@ from jaxcvt.errors import ConfigError
 def test_default_loads_in_si(default_toml):
     p = load_params(default_toml)
     assert p.hydrostatic.p_max == pytest.approx(45e6)
-    assert p.hydrostatic.D_u1 == pytest.approx(145e-6)
+    assert p.hydrostatic.D_u1 == pytest.approx(175e-6)
     assert p.hydrostatic.omega_u1_max == pytest.approx(2700 * 2 * math.pi / 60)
     assert p.engine.P_max == pytest.approx(230e3)
     assert len(p.transmission.stages) == 4

@@ -89,7 +89,7 @@ def test_schema_read_with_plain_h5py(build: Callable[..., Path]) -> None:
         for name in INVERSE_FIELDS:
             assert inv[name].shape == (nT, nW, w.size) and "units" in inv[name].attrs
         pa = h5["params"].attrs
-        assert pa["p_max"] == 45e6 and pa["D_u1"] == pytest.approx(145e-6) and pa["rear_axle_ratio"] == 18.92
+        assert pa["p_max"] == 45e6 and pa["D_u1"] == pytest.approx(175e-6) and pa["rear_axle_ratio"] == 18.92
         for key in ("omega_u1_max", "omega_u2_max", "T_wheels_max", "rolling_radius_rear", "tau_I", "tau_OG",
                     "tau_RU2", "D_u2"):  # fmt: skip
             assert key in pa

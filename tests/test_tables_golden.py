@@ -111,7 +111,7 @@ def test_full_default_table_meets_the_design_figures(default_table: Path) -> Non
     assert speeds["1600 rpm"]["top_kmh"] == pytest.approx(50.0, rel=0.02)
     for rpm in ("1100 rpm", "1600 rpm", "1900 rpm"):
         assert 6.5 <= speeds[rpm]["shift_kmh"][0] <= 12.5
-    assert fig["limits"]["stage1_T_pin_at_pressure_limit_kN_m"] >= 5.8
+    assert fig["limits"]["stage1_T_pin_at_pressure_limit_kN_m"] >= 7.349  # 135 kN at the rims (docs/model.md)
     assert fig["converged_share"] >= 0.999
     assert fig["flag_shares"]["PRESSURE"] > 0.0
 

@@ -12,11 +12,12 @@ import numpy as np
 import pytest
 
 from jaxcvt import units
-from jaxcvt.config import load_params, load_params_text
+from jaxcvt.config import Params, load_params, load_params_text
 from jaxcvt.errors import ConfigError
 from jaxcvt.transmission import make_model, resolve_stages, shift_speeds, solve_point, top_speed
 from jaxcvt.transmission.checks import shift_mismatches
 from jaxcvt.transmission.dualstage import dual_stage_text
+from jaxcvt.transmission.model import PointState
 from jaxcvt.transmission.summary import ground_speed, lossless_pinion_speed, pinion_torque_at_pressure_limit
 
 jax.config.update("jax_enable_x64", True)
@@ -155,16 +156,60 @@ def test_units_inside_their_speed_limits_over_the_grid(default_toml: Path) -> No
     assert hy.omega_u1_max <= RPM(2850.0) and hy.omega_u2_max <= RPM(2850.0)
 
 
-def test_pinion_torque_at_pressure_limit_covers_the_seeds_drawbar_tests(default_toml: Path) -> None:
-    """>= 5.8 kN m at the pinion in stage 1 (120 kN at the drawbar in the seed's tests)."""
+def _full_load_points(params: Params, rpm: float, v_kmh: np.ndarray, stage: int = 0) -> tuple[PointState, float]:
+    """Solve (with the committed nets) the net full-load engine torque at ``rpm`` for the loss-free lam of ``v_kmh``."""
+    from jaxcvt.hydro.snn import load_nets
+    from jaxcvt.prep import parasitic_power
+
+    eng, par, dl = params.engine, params.parasitic, params.driveline
+    w = RPM(rpm)
+    T_fl = float(np.interp(w, np.asarray(eng.full_load_speed), np.asarray(eng.full_load_torque)))
+    P_par = sum(float(parasitic_power(w, r)) for r in (par.precharge, par.lube, par.cooling))
+    st = resolve_stages(params)[stage]
+    w0 = lossless_pinion_speed(params, w, st.lam_start, stage)
+    w1 = lossless_pinion_speed(params, w, st.lam_end, stage)
+    w_pin = units.kmh_to_m_s(v_kmh) / dl.rolling_radius_rear * dl.rear_axle_ratio
+    lam = st.lam_start + (st.lam_end - st.lam_start) * (w_pin - w0) / (w1 - w0)  # linear in lam (A.2)
+    model = make_model(params, load_nets(dtype=jnp.float64), dtype=jnp.float64)
+    solve = jax.jit(jax.vmap(solve_point, in_axes=(None, 0, 0, 0, 0)))
+    n = lam.size
+    out = solve(model, jnp.full(n, T_fl - P_par / w), jnp.full(n, w), jnp.asarray(lam), jnp.full(n, stage, jnp.int32))
+    return out, T_fl * w
+
+
+def test_rim_force_at_the_pressure_limit_covers_the_seeds_heaviest_pulls(default_toml: Path) -> None:
+    """>= 135 kN at the rims below 5 km/h at full load (120 kN at the drawbar at 40-55 % slip, docs/model.md)."""
     params = load_params(default_toml)
-    assert pinion_torque_at_pressure_limit(params, 0.5, 0) >= 5800.0
-    model = make_model(params, None, dtype=jnp.float64, lossless=True)
-    # 2-3 km/h at 1600 rpm in stage 1, full engine torque: the pressure limit acts, T_pin is what it allows
-    for v_kmh in (2.0, 3.0):
-        w_pin = units.kmh_to_m_s(v_kmh) / params.driveline.rolling_radius_rear * params.driveline.rear_axle_ratio
-        lam = 1.0 - 2.0 * w_pin / lossless_pinion_speed(params, RPM(1600.0), -1.0, 0)  # linear in lam in stage 1
-        out = _solve(model, 1300.0, RPM(1600.0), lam, 0)
-        assert int(out.limits) & 4
-        assert float(out.T_pin) >= 5800.0
-        assert units.m_s_to_kmh(ground_speed(params, float(out.omega_pin))) == pytest.approx(v_kmh, rel=1e-9)
+    dl = params.driveline
+    rim = lambda T_pin: T_pin * dl.rear_axle_ratio / dl.rolling_radius_rear * dl.eta_m**3  # noqa: E731
+    assert rim(pinion_torque_at_pressure_limit(params, 0.5, 0)) >= 135e3  # loss-free
+    v_kmh = np.array([0.5, 1.0, 2.0, 3.0, 4.0, 4.5])
+    out, _ = _full_load_points(params, 1800.0, v_kmh)
+    F = rim(np.asarray(out.T_pin))
+    v = units.m_s_to_kmh(np.asarray(ground_speed(params, np.asarray(out.omega_pin))))
+    assert np.all(np.asarray(out.converged)) and np.all(v < 5.0), v
+    assert np.all(F >= 135e3), F
+    bits = np.asarray(out.limits)
+    assert np.all(bits[:-1] & 4) and not np.any(bits & 8)  # the pressure branch acts, the wheel-torque one never
+    # the wheel-torque limit sits above what p_max allows: it never cuts the pull
+    T_wheels = np.asarray(out.T_pin) * dl.rear_axle_ratio * dl.eta_m ** min(dl.n_gears_2wd, dl.n_gears_4wd)
+    assert np.all(T_wheels < params.limits.T_wheels_max)
+
+
+def test_wheel_power_share_at_maximum_power_from_6_to_12_kmh(default_toml: Path) -> None:
+    """76-85 % of the engine's gross power on the wheels at max power (1800 rpm), 2WD driveline, 6-12 km/h."""
+    params = load_params(default_toml)
+    dl = params.driveline
+    v_kmh = np.linspace(6.0, 12.5, 14)
+    shares, speeds = [], []
+    for stage in (0, 1):
+        sel = v_kmh[v_kmh < 11.2] if stage == 0 else v_kmh[v_kmh > 11.3]  # first shift at 1800 rpm: 11.25 km/h
+        out, P_gross = _full_load_points(params, 1800.0, sel, stage)
+        assert not np.any(np.asarray(out.limits) & (4 | 8 | 128))
+        shares.append(np.asarray(out.T_pin) * np.asarray(out.omega_pin) * dl.eta_m**dl.n_gears_2wd / P_gross)
+        speeds.append(units.m_s_to_kmh(np.asarray(ground_speed(params, np.asarray(out.omega_pin)))))
+    v = np.concatenate(speeds)
+    inside = (v >= 6.0) & (v <= 12.0)  # losses move the solved speed 2-3 % below the loss-free one
+    share = np.concatenate(shares)[inside]
+    assert share.size >= 12
+    assert np.all((share >= 0.76) & (share <= 0.85)), share
