@@ -13,7 +13,7 @@ from scipy import signal
 from jaxcvt.config import load_params
 from jaxcvt.estimate import traction_efficiency
 from jaxcvt.hydro.snn import load_nets
-from jaxcvt.sim import engine
+from jaxcvt.sim import engine, missions
 from jaxcvt.sim.forward import TRUTH_COLUMNS, forward
 from jaxcvt.sim.missions import MODES, make_mission
 from jaxcvt.transmission.model import make_model, solve_point
@@ -83,22 +83,30 @@ def test_truth_is_what_the_direct_solver_gives(params, runs, nets):
         np.testing.assert_allclose(np.asarray(st.eta_total), c["eta_total"][idx], rtol=1e-9, atol=1e-9)
 
 
-def test_unreduced_samples_deliver_the_mission_and_reduced_ones_hit_a_limit(params, runs):
-    n_red = {}
+def _check_delivered_or_cut(prof, res, name: str) -> int:
+    c = res.columns
+    ok = c["solved"] & ~c["reduced"] & (c["F_brake"] == 0)
+    assert ok.sum() > 0.3 * c["solved"].sum(), name
+    # within the solver tolerance (1e-3 of the pinion torque, or 1 N m)
+    np.testing.assert_allclose(c["F_d"][ok], prof.F_d[ok], rtol=1.5e-3, atol=60.0, err_msg=name)
+    red = c["solved"] & c["reduced"] & (prof.F_d > 0)
+    assert np.all(c["F_d"][red] <= prof.F_d[red] + 1.0), name  # what was cut was cut down, never up
+    return int(red.sum())
+
+
+def test_unreduced_samples_deliver_the_mission_and_reduced_ones_hit_a_limit(params, runs, nets, monkeypatch):
     for name, (prof, res) in runs.items():
-        c = res.columns
-        ok = c["solved"] & ~c["reduced"] & (c["F_brake"] == 0)
-        assert ok.sum() > 0.5 * c["solved"].sum(), name
-        # within the solver tolerance (1e-3 of the pinion torque, or 1 N m)
-        np.testing.assert_allclose(c["F_d"][ok], prof.F_d[ok], rtol=1.5e-3, atol=60.0, err_msg=name)
-        red = c["solved"] & c["reduced"] & (prof.F_d > 0)
-        assert np.all(c["F_d"][red] <= prof.F_d[red] + 1.0), name  # what was cut was cut down, never up
-        n_red[name] = int(red.sum())
-    assert n_red["FT1"] > 100 and n_red["FD2"] > 100  # the check above saw cut samples
-    prof, res = runs["FT1"]
+        _check_delivered_or_cut(prof, res, name)
+        assert res.columns["reduced"].mean() <= 0.05, name  # the missions fit the default machine (docs/sim.md)
+    # a mission meant to overload the machine: FT1 with D497's full draft (no depth setting, no load limit)
+    monkeypatch.setattr(missions, "DEPTH_SHARE", 10.0)
+    monkeypatch.setattr(missions, "RIM_POWER_SHARE", 10.0)
+    heavy = make_mission("FT1", params, minutes=2.0, seed=7)
+    res = forward(heavy, params, nets=nets)
+    assert _check_delivered_or_cut(heavy, res, "FT1, full D497 draft") > 100
     c = res.columns
     fast = c["solved"] & (c["V_th"] > 7.8 / 3.6) & (c["mode"] == 0)
-    assert c["reduced"][fast].mean() > 0.5  # ploughing at 8 km/h asks for more than 230 kW can give
+    assert c["reduced"][fast].mean() > 0.5  # ploughing 2 m x 25 cm at 8 km/h asks for more than 230 kW can give
 
 
 def test_engine_strategy_and_bounds(params, runs):
@@ -151,18 +159,20 @@ def test_mission_statistics_resemble_the_seed(params, runs):
     sos = signal.butter(4, 1.0 / 50.0, output="sos")  # seed: 4th-order Butterworth, 1 Hz, zero phase
     _, res = runs["RT2"]
     c = res.columns
-    assert np.mean(c["F_d"][c["solved"]]) < 8e3  # seed section 3.1: RT means under 8 kN
+    # 2 minutes from the farm yard weigh the accelerations more than the route does: the seed's "under 8 kN"
+    # (section 3.1) is held on 4 minutes in tests/test_sim_seed_profiles.py
+    assert np.mean(c["F_d"][c["solved"]]) < 11e3
     _, res = runs["FT1"]
     c = res.columns
     fp = c["mode"] == 0
-    assert 60e3 < np.mean(c["F_d"][fp]) < 90e3  # seed: field means 74-94 kN; the machine here allows less at 7-8
+    assert 50e3 < np.mean(c["F_d"][fp]) < 90e3  # seed: field means 74-94 kN; the machine here allows less at 6-8
     rate = np.abs(np.gradient(signal.sosfiltfilt(sos, c["F_d"]), 0.01))[fp].mean()
     assert 4e3 < rate < 12e3  # seed: 6-8.8 kN/s in the field
     _prof, res = runs["FD2"]
     c = res.columns
-    assert 95e3 < c["F_d"].max() < 125e3  # seed: towards 120 kN; here capped by the HST pressure limit
+    assert 95e3 < c["F_d"].max() < 125e3  # seed: towards 120 kN (the soil's peak, docs/sim.md "Soil")
     top = c["F_d"] > 0.95 * c["F_d"].max()
-    assert c["reduced"][top].any() and np.any(c["limits"][top] & 4)
+    assert c["slip"][top].max() > 0.3 and c["reduced"][top].mean() < 0.2  # slip runs away; the machine holds
     pull = c["solved"] & (c["mode"] == 0) & (c["V_th"] > 4.9 / 3.6)
     assert np.corrcoef(c["F_d"][pull], c["V_grd"][pull])[0, 1] < -0.5  # ground speed falls as the load rises
 

@@ -10,7 +10,7 @@ import pytest
 
 from jaxcvt.config import load_params
 from jaxcvt.errors import JaxcvtError
-from jaxcvt.sim.missions import FS, MISSIONS, MODES, SETUPS, make_mission
+from jaxcvt.sim.missions import BN_TILLAGE, FS, MISSIONS, MODES, SEASON_SHARES, SETUPS, make_mission
 from jaxcvt.sim.soil import brixius_net_traction, net_traction_peak, slip_from_force
 
 
@@ -67,7 +67,8 @@ def test_slip_and_speeds_follow_the_soil_model(params):
     moving = m.V_th > 0
     np.testing.assert_allclose(m.V_grd[moving], m.V_th[moving] * (1 - m.slip[moving]), rtol=1e-12)
     field = moving & m.four_wd & ~m.reduced & (m.F_d > 0)
-    nt = brixius_net_traction(m.slip[field], params.traction.Bn)
+    assert np.all(m.Bn[m.mode == 0] == BN_TILLAGE)  # the ploughed field's soil (docs/sim.md, "Soil")
+    nt = brixius_net_traction(m.slip[field], m.Bn[field])
     np.testing.assert_allclose(nt * m.W_driven[field], m.F_d[field], rtol=1e-6, atol=1.0)
     # field passes: the seed's slip band (5-11 % in Appendix B; heavier subsoiling a little above)
     fp = m.mode == 0
@@ -111,3 +112,30 @@ def test_catalog_loads_nothing_heavy_and_the_package_exports_resolve():
     assert sim.MISSIONS is MISSIONS
     with pytest.raises(AttributeError, match="no attribute 'forward_typo'"):
         _ = sim.forward_typo
+
+
+def test_drawbar_tests_pull_towards_half_slip_at_the_fd_ballast(params):
+    """Fig. B1b: V_th held near 5 km/h, the slip rising towards 50 % as FD2's pull (19,370 kg) nears 110-120 kN."""
+    m = make_mission("FD2", params, seed=0)
+    assert SETUPS["FD2"].mass == 19370 and SETUPS["FD2"].mass > 16800  # above the permissible mass (Table 1)
+    pulling = (m.mode == MODES.index("field_pass")) & (m.F_d > 1e3)
+    assert 110e3 <= m.F_d[pulling].max() <= 120e3
+    assert 0.40 <= m.slip[pulling].max() <= 0.52
+    top = pulling & (m.F_d > 0.95 * m.F_d[pulling].max())
+    assert np.all(m.V_th[top] * 3.6 >= 4.3) and np.all(m.V_th[top] * 3.6 <= 5.0 + 1e-9)  # held, the load limit trims
+    assert m.V_grd[top].min() * 3.6 < 3.0  # the ground speed falls (Fig. B1b: to about 2.2 km/h)
+    assert m.reduced.mean() < 0.01  # the slip path stays under the soil's peak (the load limit adds inertia)
+
+
+def test_season_follows_the_seeds_mode_mix(params):
+    m = make_mission("season", params, minutes=20.0, seed=1)
+    assert len(m) == int(20 * 60 * FS)
+    moving_modes = m.mode != MODES.index("idle")
+    for name, share in SEASON_SHARES.items():
+        got = np.mean(m.mode[moving_modes] == MODES.index(name))
+        assert got == pytest.approx(share, abs=0.02), name
+    passes = m.mode == MODES.index("field_pass")
+    v = m.V_th[passes] * 3.6
+    assert np.mean(np.abs(v - 7.0) < 0.6) > 0.4  # the most frequent field speed near 7 km/h (Fig. 9)
+    assert np.mean(v < 3.5) > 0.1  # and lighter, slower work (the KDE's second peak near 2 km/h)
+    assert not m.pto.any()

@@ -258,7 +258,7 @@ def pinion_request(profile: MissionProfile, params: Params, V_th: np.ndarray, V_
     omega_pin_t = V_th * dl.rear_axle_ratio / dl.rolling_radius_rear
     n_gears = np.where(profile.four_wd, dl.n_gears_4wd, dl.n_gears_2wd)
     eta_dl = dl.eta_m**n_gears
-    te = eta_te(profile.slip, profile.four_wd, params)
+    te = eta_te(profile.slip, profile.four_wd, params, profile.Bn)
     moving = V_th >= params.sim.V_standstill
     P_pin_req = np.where(moving, profile.F_d * V_grd / (te * eta_dl), 0.0)  # Eq. (5) inverted
     T_pin_req = np.where(moving, P_pin_req / np.where(moving, omega_pin_t, 1.0), 0.0)
@@ -460,13 +460,14 @@ def achieved_force(
     if redo.any():
         F = F_d[redo].copy()
         for _ in range(8):
-            s_new, _ = slip_from_force(F, profile.W_driven[redo], four_wd[redo], params)
+            s_new, _ = slip_from_force(F, profile.W_driven[redo], four_wd[redo], params, profile.Bn[redo])
             s_new = np.where(brake_flag[redo], slip[redo], s_new)  # braking: the wheels keep the asked slip
             Vg = V_th[redo] * (1 - s_new)
-            F = eta_te(s_new, four_wd[redo], params) * P_axle[redo] / np.maximum(Vg, 1e-6)
+            F = eta_te(s_new, four_wd[redo], params, profile.Bn[redo]) * P_axle[redo] / np.maximum(Vg, 1e-6)
         slip[redo], V_grd[redo], F_d[redo] = s_new, Vg, F
     keep = moving & ~redo
-    F_d[keep] = eta_te(slip[keep], four_wd[keep], params) * P_axle[keep] / np.maximum(V_grd[keep], 1e-6)
+    te_keep = eta_te(slip[keep], four_wd[keep], params, profile.Bn[keep])
+    F_d[keep] = te_keep * P_axle[keep] / np.maximum(V_grd[keep], 1e-6)
     return F_d
 
 

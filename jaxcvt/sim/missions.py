@@ -26,9 +26,11 @@ route back and forth and is cut).
 
 from __future__ import annotations
 
+import dataclasses
 import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from jaxtyping import Bool, Float, Int
@@ -38,7 +40,8 @@ from jaxcvt import units
 from jaxcvt.config import Params
 from jaxcvt.errors import JaxcvtError
 from jaxcvt.sim.catalog import MISSIONS
-from jaxcvt.sim.soil import net_traction_peak, slip_from_force
+from jaxcvt.sim.soil import brixius_net_traction, eta_te, net_traction_peaks, slip_from_force
+from jaxcvt.transmission.summary import pinion_torque_at_pressure_limit
 
 __all__ = [
     "FS",
@@ -55,6 +58,22 @@ FS = 100.0
 #: Operating modes (seed section 2.2.2), stored as their index in ``mode``.
 MODES = ("field_pass", "headland", "transport", "idle")
 G_ACC = 9.80665
+
+#: Mobility numbers (Brixius, ASABE D497) of the seed's field tests, from the seed's own figures
+#: (docs/sim.md, "Soil"); every other mission uses ``[traction] Bn``. Estimates.
+BN_DRAWBAR = 17.0  # FD2, 19,370 kg: about 50 % slip near 118 kN (Fig. B1b: V_grd 5 -> 2.2 km/h, 120 kN)
+BN_TILLAGE = 40.0  # FT1, 16,270 kg + 25 % of the draft: 5-11 % slip at 55-95 kN (Fig. B1c, Fig. 7b)
+#: The CVT's engine-load limit (estimate): in the field the ratio controller lowers V_th where the rim
+#: power would pass this share of P_max (docs/model.md: 79-81 % of the gross power reaches the wheels at
+#: maximum power through a 2WD driveline; one more eta_m in 4WD, parasitic power and the governor's droop).
+RIM_POWER_SHARE = 0.72
+#: Rim force the pressure branch allows, as a share of its loss-free value (mesh and unit losses).
+PRESSURE_FORCE_SHARE = 0.95
+#: The operator's depth setting (estimate): a pass's mean draft at most this share of what the load limit
+#: allows at the pass speed (the load limit then takes the implement's peaks).
+DEPTH_SHARE = 0.85
+#: Time constant of the load limit's speed correction (s, estimate: a ratio controller's second or two).
+LOAD_LIMIT_TAU = 1.5
 
 
 @dataclass(frozen=True)
@@ -102,10 +121,13 @@ class Implement:
         return self.F_i * (self.A + self.C * V_kmh**2) * self.units * self.depth_cm
 
 
-#: Maschio Unico XL plough: 2.0 m, 0.25 m (seed section 2.1.1); D497 mouldboard A = 652, C = 5.1.
-PLOUGH = Implement(A=652.0, C=5.1, units=2.0, depth_cm=25.0, F_i=1.75, sigma_rel=0.08, load_transfer=0.25)
+#: Maschio Unico XL plough: 2.0 m, 0.25 m (seed section 2.1.1); D497 mouldboard A = 652, C = 5.1. F_i = 1.9:
+#: 74.5 kN at 5.1 km/h, the middle of Fig. 7b's 55-95 kN at the V_th of Fig. B1c.
+PLOUGH = Implement(A=652.0, C=5.1, units=2.0, depth_cm=25.0, F_i=1.9, sigma_rel=0.08, load_transfer=0.25)
 #: Maschio Artiglio subsoiler: 7 anchors, 0.50 m (seed section 2.1.1); D497 subsoiler A = 226, C = 1.8.
 SUBSOILER = Implement(A=226.0, C=1.8, units=7.0, depth_cm=50.0, F_i=0.85, sigma_rel=0.07, load_transfer=0.25)
+#: The subsoiler at 30 cm: the season's light, slow field work (seed section 3.2: a speed peak near 2 km/h).
+SUBSOILER_SHALLOW = dataclasses.replace(SUBSOILER, depth_cm=30.0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -128,6 +150,7 @@ class MissionProfile:
     heading: Float[np.ndarray, " n"]
     mode: Int[np.ndarray, " n"]
     reduced: Bool[np.ndarray, " n"]
+    Bn: Float[np.ndarray, " n"]  # the soil's mobility number per sample (docs/sim.md, "Soil")
     setup: Setup
     seed: int
     notes: list[str] = field(default_factory=list)
@@ -182,22 +205,60 @@ class _Seg:
     load_transfer: float = 0.0
     speed_is_ground: bool = False  # transport speeds are ground speeds
     brake_decel: np.ndarray | None = None  # transport: deceleration the driver asks for (m/s^2)
+    Bn: float | None = None  # the soil's mobility number; None: [traction] Bn
+    load_limit: bool = False  # field work under the CVT's engine-load limit (RIM_POWER_SHARE)
 
 
 def _const(n: int, v: float) -> np.ndarray:
     return np.full(n, float(v))
 
 
+def rim_force_cap(params: Params, V_th: Float[np.ndarray, " n"]) -> Float[np.ndarray, " n"]:
+    """Rim force (N, 4WD: ``eta_m^3``) the load limit and the pressure branch leave at wheel speed ``V_th`` (m/s)."""
+    dl = params.driveline
+    T_pin_p = pinion_torque_at_pressure_limit(params, 0.5, 0)  # loss-free, stage 1
+    F_p = PRESSURE_FORCE_SHARE * T_pin_p * dl.rear_axle_ratio / dl.rolling_radius_rear * dl.eta_m**dl.n_gears_4wd
+    V = np.maximum(np.asarray(V_th, dtype=np.float64), 0.1)
+    return np.minimum(RIM_POWER_SHARE * params.engine.P_max / V, F_p)
+
+
+def sustainable_draft(params: Params, V_kmh: float, W_static: float, load_transfer: float, Bn: float) -> float:
+    """Drawbar force (N) the load limit allows at wheel speed ``V_kmh`` in 4WD on soil ``Bn`` (Eq. 5 read
+    backwards: ``F_d = F_rim eta_TE(s) / (1 - s)``, the slip a fixed point of the force)."""
+    V = units.kmh_to_m_s(V_kmh)
+    F_rim = float(rim_force_cap(params, np.array([V]))[0])
+    F = 0.5 * F_rim
+    one, bn = np.ones(1, bool), np.array([Bn])
+    for _ in range(40):
+        s, _ = slip_from_force(np.array([F]), np.array([W_static + load_transfer * F]), one, params, bn)
+        F = F_rim * float(eta_te(s, one, params, bn)[0]) / (1.0 - float(s[0]))
+    return F
+
+
 def _field_pass(
-    rng: np.random.Generator, imp: Implement, V_kmh: float, seconds: float, V0: float, heading: float
+    rng: np.random.Generator,
+    imp: Implement,
+    V_kmh: float,
+    seconds: float,
+    V0: float,
+    heading: float,
+    params: Params,
+    mass: float,
+    Bn: float,
 ) -> _Seg:
-    """One tillage pass: V_th set point with a 4 s ramp, draft entering over 4 s, oscillating (D497)."""
+    """One tillage pass: V_th set point with a 4 s ramp, draft entering over 4 s, oscillating (D497).
+
+    The operator sets the depth so that the mean draft stays under ``DEPTH_SHARE`` of what the machine's load
+    limit allows at the pass speed (D497's draft is the ceiling): a 230 kW tractor cannot plough 2 m at 25 cm at
+    8 km/h (docs/sim.md).
+    """
     n = max(int(seconds * FS), int(8 * FS))
     V_set = units.kmh_to_m_s(V_kmh)
     n_r = min(int(4 * FS), n // 3)
     V = np.concatenate([_ramp(n_r, V0, V_set), _const(n - n_r, V_set)])
     V = V * (1 + 0.004 * _noise(rng, n, 0.0, 0.3))  # the CVT holds wheel speed closely
-    base = imp.draft(units.m_s_to_kmh(V))
+    cap = DEPTH_SHARE * sustainable_draft(params, V_kmh, mass * G_ACC, imp.load_transfer, Bn)
+    base = np.minimum(imp.draft(units.m_s_to_kmh(V)), cap)
     osc = imp.sigma_rel * (0.8 * _noise(rng, n, 0.08, 1.2) + 0.6 * _noise(rng, n, 0.0, 0.02))
     entry = np.concatenate([_ramp(n_r, 0.0, 1.0), np.ones(n - n_r)])
     F = base * (1 + osc) * entry
@@ -211,17 +272,21 @@ def _field_pass(
         _const(n, heading),
         _const(n, 0.0),
         imp.load_transfer,
+        Bn=Bn,
+        load_limit=True,
     )
 
 
-def _headland(rng: np.random.Generator, seconds: float, V_in: float, V_out: float, heading: float) -> _Seg:
+def _headland(
+    rng: np.random.Generator, seconds: float, V_in: float, V_out: float, heading: float, Bn: float | None = None
+) -> _Seg:
     """Implement lifted, slow down to about 5 km/h, turn by 180 degrees, speed up."""
     n = max(int(seconds * FS), int(6 * FS))
     V_turn = units.kmh_to_m_s(4.5 + 0.5 * rng.random())
     a, b = n // 3, n - 2 * (n // 3)
     V = np.concatenate([_ramp(a, V_in, V_turn), _const(b, V_turn), _ramp(a, V_turn, V_out)])
     head = heading + _ramp(n, 0.0, np.pi)
-    return _Seg(V, np.zeros(n), 1, True, np.zeros(n, bool), np.zeros(n), head, _const(n, 0.0))
+    return _Seg(V, np.zeros(n), 1, True, np.zeros(n, bool), np.zeros(n), head, _const(n, 0.0), Bn=Bn)
 
 
 def _idle(seconds: float, heading: float, pto_kW: float = 0.0, four_wd: bool = False) -> _Seg:
@@ -239,19 +304,42 @@ def _idle(seconds: float, heading: float, pto_kW: float = 0.0, four_wd: bool = F
     )
 
 
-def _drawbar_rep(rng: np.random.Generator, peak_N: float, ramp_s: float, heading: float) -> list[_Seg]:
-    """One drawbar-test repetition (Appendix B): V_th 5 km/h, load rising towards ``peak_N``, stop."""
+def _drawbar_rep(rng: np.random.Generator, setup: Setup, ramp_s: float, heading: float) -> list[_Seg]:
+    """One drawbar-test repetition (Appendix B, Fig. B1b): V_th 5 km/h while the braking tractor loads the
+    tractor until its slip nears 50 %, then stop.
+
+    The test is driven by the slip, as the steady-state procedure of the seed's [12] is: the slip follows a
+    rising path to 42-48 % (below the soil's peak, about 51 % at ``BN_DRAWBAR``) with a 0.5-1.5 Hz rope
+    oscillation and slow surges, and the force is what Brixius' net traction gives there (``F = NT(s) W``,
+    W the driven weight plus 10 % of the pull). Near the peak the force flattens and the slip swings, as in
+    Fig. B1b.
+    """
     V_set = units.kmh_to_m_s(5.0)
     n_acc, n_ramp, n_stop = int(4 * FS), int(ramp_s * FS), int(2 * FS)
     V = np.concatenate([_ramp(n_acc, 0.0, V_set), _const(n_ramp, V_set), _ramp(n_stop, V_set, 0.0)])
     n = V.size
-    rise = np.concatenate([np.zeros(n_acc), (np.linspace(0, 1, n_ramp) ** 1.3), np.linspace(1, 0, n_stop) ** 2])
-    F = 8e3 + (peak_N - 8e3) * rise
-    # braking tractor and rope: 1-2 Hz oscillation and slow surges (seed section 3.1)
-    F = F + (1.5e3 + 0.03 * F) * _noise(rng, n, 0.5, 1.5) + 0.04 * F * _noise(rng, n, 0.02, 0.3)
+    s_top = 0.42 + 0.06 * rng.random()
+    rise = np.concatenate([np.zeros(n_acc), np.linspace(0, 1, n_ramp) ** 1.6, np.linspace(1, 0, n_stop) ** 2])
+    s_path = 0.01 + (s_top - 0.01) * rise
+    s_path = s_path * (1 + 0.05 * _noise(rng, n, 0.5, 1.5) + 0.04 * _noise(rng, n, 0.02, 0.3))
+    s_peak = float(net_traction_peaks(np.asarray(BN_DRAWBAR))[0])
+    s_path = np.clip(s_path, 0.0, s_peak - 0.01)
+    nt = brixius_net_traction(s_path, BN_DRAWBAR)
+    W = setup.mass * G_ACC
+    F = np.maximum(nt, 0.0) * W / (1.0 - 0.10 * np.maximum(nt, 0.0))  # W_driven includes 10 % of the pull
     F[:n_acc] *= np.linspace(0, 1, n_acc)
     pull = _Seg(
-        V, np.maximum(F, 0.0), 0, True, np.zeros(n, bool), np.zeros(n), _const(n, heading), _const(n, 0.0), 0.10
+        V,
+        F,
+        0,
+        True,
+        np.zeros(n, bool),
+        np.zeros(n),
+        _const(n, heading),
+        _const(n, 0.0),
+        0.10,
+        Bn=BN_DRAWBAR,
+        load_limit=True,
     )
     return [pull, _idle(12.0, heading, four_wd=True)]
 
@@ -331,18 +419,12 @@ def _fit(segs: list[_Seg], minutes: float | None) -> list[_Seg]:
         take = min(s.V.size, n_keep - have)
         if take < s.V.size:
             cut = slice(0, take)
-            s = _Seg(
-                s.V[cut],
-                s.F_draft[cut],
-                s.mode,
-                s.four_wd,
-                s.pto[cut],
-                s.P_pto[cut],
-                s.heading[cut],
-                s.grade[cut],
-                s.load_transfer,
-                s.speed_is_ground,
-            )
+            cut_arrays: dict[str, Any] = {
+                f.name: getattr(s, f.name)[cut]
+                for f in dataclasses.fields(s)
+                if isinstance(getattr(s, f.name), np.ndarray) and getattr(s, f.name).shape[:1] == s.V.shape
+            }
+            s = dataclasses.replace(s, **cut_arrays)
         out.append(s)
         have += take
     return out
@@ -364,18 +446,18 @@ def _rt(name: str) -> Callable[[np.random.Generator, Params, float | None], list
     return build
 
 
-def _fd(name: str, peak: float) -> Callable[[np.random.Generator, Params, float | None], list[_Seg]]:
+def _fd(name: str) -> Callable[[np.random.Generator, Params, float | None], list[_Seg]]:
     def build(rng: np.random.Generator, params: Params, minutes: float | None) -> list[_Seg]:
         segs: list[_Seg] = [_idle(5.0, 0.0, four_wd=True)]
         reps = 3 if minutes is None else max(1, int(np.ceil(minutes * 60 / 63.0)))
         for _ in range(reps):
-            segs += _drawbar_rep(rng, peak * (0.97 + 0.06 * rng.random()), 45.0, 0.0)
+            segs += _drawbar_rep(rng, SETUPS[name], 45.0, 0.0)
         return _fit(segs, minutes)
 
     return build
 
 
-def _ft(imp: Implement, speeds: tuple[float, ...], pass_s: float) -> Callable[..., list[_Seg]]:
+def _ft(name: str, imp: Implement, speeds: tuple[float, ...], pass_s: float) -> Callable[..., list[_Seg]]:
     def build(rng: np.random.Generator, params: Params, minutes: float | None) -> list[_Seg]:
         nominal = (len(speeds) * (pass_s + 25.0) + 5.0) / 60.0
         k = _scale(minutes, nominal)
@@ -383,12 +465,13 @@ def _ft(imp: Implement, speeds: tuple[float, ...], pass_s: float) -> Callable[..
         heading, V_prev = 0.0, 0.0
         rounds = 1 if minutes is None else max(1, int(np.ceil(k)))
         k_pass = k / rounds
+        mass = SETUPS[name].mass
         for _ in range(rounds):
             for i, v in enumerate(speeds):
-                segs.append(_field_pass(rng, imp, v, pass_s * k_pass, V_prev, heading))
+                segs.append(_field_pass(rng, imp, v, pass_s * k_pass, V_prev, heading, params, mass, BN_TILLAGE))
                 V_prev = units.kmh_to_m_s(v)
                 V_next = units.kmh_to_m_s(speeds[(i + 1) % len(speeds)])
-                segs.append(_headland(rng, 25.0 * min(k_pass, 1.0), V_prev, V_next, heading))
+                segs.append(_headland(rng, 25.0 * min(k_pass, 1.0), V_prev, V_next, heading, BN_TILLAGE))
                 heading = float(np.mod(heading + np.pi, 2 * np.pi))
                 V_prev = V_next
         return _fit(segs, minutes)
@@ -408,9 +491,9 @@ def _headland_mission(rng: np.random.Generator, params: Params, minutes: float |
     heading, V = 0.0, 0.0
     while sum(s.V.size for s in segs) < total * 60 * FS:
         v = 6.0 + rng.random()
-        segs.append(_field_pass(rng, PLOUGH, v, 15.0, V, heading))
+        segs.append(_field_pass(rng, PLOUGH, v, 15.0, V, heading, params, SETUPS["FT1"].mass, BN_TILLAGE))
         V = units.kmh_to_m_s(v)
-        segs.append(_headland(rng, 22.0 + 6 * rng.random(), V, V, heading))
+        segs.append(_headland(rng, 22.0 + 6 * rng.random(), V, V, heading, BN_TILLAGE))
         heading = float(np.mod(heading + np.pi, 2 * np.pi))
     return _fit(segs, total)
 
@@ -428,9 +511,9 @@ def _day(rng: np.random.Generator, params: Params, minutes: float | None) -> lis
     i = 0
     while t_field < 8.0 * 60 * k:
         v = speeds[i % len(speeds)]
-        p = _field_pass(rng, PLOUGH, v, 60.0 * min(k, 1.0) + 10, V, heading)
+        p = _field_pass(rng, PLOUGH, v, 60.0 * min(k, 1.0) + 10, V, heading, params, setup.mass, BN_TILLAGE)
         V = units.kmh_to_m_s(v)
-        h = _headland(rng, 25.0 * min(k, 1.0) + 5, V, units.kmh_to_m_s(speeds[(i + 1) % 4]), heading)
+        h = _headland(rng, 25.0 * min(k, 1.0) + 5, V, units.kmh_to_m_s(speeds[(i + 1) % 4]), heading, BN_TILLAGE)
         segs += [p, h]
         V = units.kmh_to_m_s(speeds[(i + 1) % 4])
         heading = float(np.mod(heading + np.pi, 2 * np.pi))
@@ -443,18 +526,77 @@ def _day(rng: np.random.Generator, params: Params, minutes: float | None) -> lis
     return _fit(segs, minutes)
 
 
+#: The season's field jobs (implement, V_th set point km/h, share of the pass time); estimates after seed
+#: section 3.2 (Fig. 9: the most frequent point near 7 km/h, heavy ploughing and tillage, a second speed peak
+#: near 2 km/h for lighter work).
+SEASON_JOBS: tuple[tuple[Implement, float, float], ...] = (
+    (PLOUGH, 7.0, 0.30),
+    (PLOUGH, 6.5, 0.15),
+    (PLOUGH, 7.5, 0.10),
+    (SUBSOILER, 5.0, 0.20),
+    (SUBSOILER_SHALLOW, 2.5, 0.25),
+)
+#: Seed Fig. 8's split of the year's classified time: field passes, headland turns, transport.
+SEASON_SHARES = {"field_pass": 0.546, "headland": 0.159, "transport": 0.295}
+
+
+def _transport_for(
+    rng: np.random.Generator, setup: Setup, params: Params, seconds: float, reverse: bool, heading: float
+) -> list[_Seg]:
+    """Road transport (the RT route, repeated as needed) cut to ``seconds``."""
+    segs = [_transport(rng, setup, params, reverse, heading)]
+    while sum(x.V.size for x in segs) < seconds * FS:
+        segs.append(_transport(rng, setup, params, not reverse if len(segs) % 2 else reverse, heading))
+    return _fit(segs, seconds / 60.0)
+
+
+def _season(rng: np.random.Generator, params: Params, minutes: float | None) -> list[_Seg]:
+    """A year of the seed's tractor in miniature (60 min nominal; section 3.2, Fig. 8-9): transport out,
+    field jobs of :data:`SEASON_JOBS` with headland turns between the passes, transport back, in the time
+    shares of :data:`SEASON_SHARES`; a minute of idling at each end (the seed's shares leave standing out)."""
+    total = 60.0 * 60.0 if minutes is None else minutes * 60.0
+    setup = SETUPS["FT1"]
+    t_idle = min(60.0, 0.02 * total)
+    work = total - 2 * t_idle
+    t_road = SEASON_SHARES["transport"] * work / 2
+    t_pass = SEASON_SHARES["field_pass"] * work
+    head_per_pass = SEASON_SHARES["headland"] / SEASON_SHARES["field_pass"]
+    segs: list[_Seg] = [_idle(t_idle, 0.3)]
+    segs += _transport_for(rng, setup, params, t_road, False, 0.3)
+    weights = np.array([w for _, _, w in SEASON_JOBS])
+    job_time = np.zeros(len(SEASON_JOBS))
+    heading, V, done = 0.0, 0.0, 0.0
+    while done < t_pass - 1.0:
+        j = int(np.argmin(job_time / weights))  # the job furthest below its share goes next
+        imp, v, _ = SEASON_JOBS[j]
+        length = min(100.0 * (0.8 + 0.4 * rng.random()), max(t_pass - done, 8.0))
+        p = _field_pass(rng, imp, v, length, V, heading, params, setup.mass, BN_TILLAGE)
+        V = units.kmh_to_m_s(v)
+        V_next = units.kmh_to_m_s(SEASON_JOBS[0][1])
+        h = _headland(rng, head_per_pass * p.V.size / FS, V, V_next, heading, BN_TILLAGE)
+        segs += [p, h]
+        done += p.V.size / FS
+        job_time[j] += p.V.size / FS
+        heading = float(np.mod(heading + np.pi, 2 * np.pi))
+        V = V_next
+    segs += _transport_for(rng, setup, params, t_road, True, heading)
+    segs.append(_idle(t_idle + 2.0, heading))  # rounding of the pieces: the cut below takes the last idle
+    return _fit(segs, minutes)
+
+
 _BUILDERS: dict[str, tuple[Callable[..., list[_Seg]], str]] = {
     "RT1": (_rt("RT1"), "RT1"),
     "RT2": (_rt("RT2"), "RT2"),
     "RT3": (_rt("RT3"), "RT3"),
-    "FD1": (_fd("FD1", 120e3), "FD1"),
-    "FD2": (_fd("FD2", 120e3), "FD2"),
-    "FD3": (_fd("FD3", 120e3), "FD3"),
-    "FT1": (_ft(PLOUGH, (5.0, 6.0, 7.0, 8.0), 90.0), "FT1"),
-    "FT2": (_ft(SUBSOILER, (5.0, 6.0, 7.0), 90.0), "FT2"),
+    "FD1": (_fd("FD1"), "FD1"),
+    "FD2": (_fd("FD2"), "FD2"),
+    "FD3": (_fd("FD3"), "FD3"),
+    "FT1": (_ft("FT1", PLOUGH, (5.0, 6.0, 7.0, 8.0), 90.0), "FT1"),
+    "FT2": (_ft("FT2", SUBSOILER, (5.0, 6.0, 7.0), 90.0), "FT2"),
     "idle": (_idle_mission, "RT1"),
     "headland": (_headland_mission, "FT1"),
     "day": (_day, "FT1"),
+    "season": (_season, "FT1"),
 }
 
 
@@ -477,27 +619,46 @@ def make_mission(name: str, params: Params, *, minutes: float | None = None, see
     four_wd = rep(lambda s: s.four_wd).astype(bool)
     ground = rep(lambda s: s.speed_is_ground).astype(bool)
     load_transfer = rep(lambda s: s.load_transfer)
+    Bn = rep(lambda s: params.traction.Bn if s.Bn is None else s.Bn).astype(np.float64)
+    load_limit = rep(lambda s: s.load_limit).astype(bool) & ~ground
     n = V.size
     time = np.arange(n) / FS
     mass = np.full(n, float(setup.mass))
     theta = np.arctan(grade)
-    # acceleration of the commanded speed (central differences, smoothed over 0.2 s)
-    acc = np.gradient(V, 1.0 / FS)
-    acc = np.convolve(acc, np.ones(20) / 20, mode="same")
     sim = params.sim
-    F_inertia = (1 + sim.rot_mass_factor) * mass * acc
-    F_grade = mass * G_ACC * np.sin(theta)
     W = mass * G_ACC * np.cos(theta)
     road = mode == MODES.index("transport")
-    F_roll = np.where(road, params.traction.c_rr_road * W, 0.0)  # field: rolling resistance is inside eta_TE
-    F_air = 0.5 * sim.rho_air * sim.CdA * V**2
-    F_req = F_draft + F_inertia + F_grade + F_roll + F_air
     W_driven = np.where(four_wd, W + load_transfer * F_draft, setup.rear_share * W)
-    slip, over = slip_from_force(F_req, W_driven, four_wd, params)
+
+    def forces(V: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Net traction the speed ``V`` asks for, its slip and where it passes the soil's peak."""
+        acc = np.gradient(V, 1.0 / FS)  # central differences, smoothed over 0.2 s
+        acc = np.convolve(acc, np.ones(20) / 20, mode="same")
+        F_inertia = (1 + sim.rot_mass_factor) * mass * acc
+        F_grade = mass * G_ACC * np.sin(theta)
+        F_roll = np.where(road, params.traction.c_rr_road * W, 0.0)  # field: rolling resistance is inside eta_TE
+        F_air = 0.5 * sim.rho_air * sim.CdA * V**2
+        F_req = F_draft + F_inertia + F_grade + F_roll + F_air
+        slip, over = slip_from_force(F_req, W_driven, four_wd, params, Bn)
+        return F_req, slip, over
+
+    F_req, slip, over = forces(V)
     notes: list[str] = []
+    if load_limit.any():
+        # the CVT's engine-load limit: V_th lowered where the rim force (Eq. 5: F_rim = F_d (1 - s) / eta_TE)
+        # times V_th would pass RIM_POWER_SHARE of P_max; the controller sees the force through a lag
+        F_rim = np.maximum(F_req, 0.0) * (1 - slip) / eta_te(slip, four_wd, params, Bn)
+        alpha = 1.0 - np.exp(-1.0 / (FS * LOAD_LIMIT_TAU))
+        F_seen = signal.lfilter([alpha], [1.0, -(1.0 - alpha)], F_rim, zi=[(1.0 - alpha) * F_rim[0]])[0]
+        V_cap = RIM_POWER_SHARE * params.engine.P_max / np.maximum(F_seen, 1.0)
+        lowered = load_limit & (V_cap < V)
+        if lowered.any():
+            V = np.where(lowered, V_cap, V)
+            F_req, slip, over = forces(V)
+            notes.append(f"{int(lowered.sum())} field samples: V_th lowered by the engine-load limit")
     reduced = over.copy()
     if over.any():
-        _, nt_peak = net_traction_peak(params.traction.Bn)
+        _, nt_peak = net_traction_peaks(Bn)
         F_req = np.where(over, nt_peak * W_driven, F_req)
         notes.append(f"{int(over.sum())} samples asked for more than the soil's peak net traction; force cut to it")
     standing = V <= 0.0
@@ -522,6 +683,7 @@ def make_mission(name: str, params: Params, *, minutes: float | None = None, see
         heading=np.mod(cat("heading"), 2 * np.pi),
         mode=mode,
         reduced=reduced,
+        Bn=Bn,
         setup=setup,
         seed=seed,
         notes=notes,

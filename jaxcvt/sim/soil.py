@@ -9,24 +9,27 @@
 * The traction efficiency that turns axle power into drawbar power (Eq. 5) is the estimator's own
   Eq. (6) (``soil = "eq6"``, default) or Brixius' ``TE`` (``soil = "brixius"``), both taken from
   :mod:`jaxcvt.estimate` so that simulator and estimator share one definition.
+* The mobility number ``Bn`` is the parameter file's (``[traction] Bn``) unless a mission gives its own
+  per sample (the drawbar-test lane and the ploughed field of docs/sim.md, "Soil").
 
 Numpy in and out: these run once per mission, before the solver.
 """
 
 from __future__ import annotations
 
+import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Bool, Float
 
 from jaxcvt.config import Params
 from jaxcvt.estimate import brixius_traction_efficiency, traction_efficiency
 
-__all__ = ["brixius_net_traction", "eta_te", "net_traction_peak", "slip_from_force"]
+__all__ = ["brixius_net_traction", "eta_te", "net_traction_peak", "net_traction_peaks", "slip_from_force"]
 
 _S_HI = 0.95  # bisection bracket; the rising branch ends well before (about 0.56 at Bn = 30)
 
 
-def brixius_net_traction(slip: Float[np.ndarray, "*n"], Bn: float) -> Float[np.ndarray, "*n"]:
+def brixius_net_traction(slip: Float[np.ndarray, "*n"], Bn: float | Float[np.ndarray, "*n"]) -> Float[np.ndarray, "*n"]:
     """Brixius net traction ratio ``NT = GT - MRR`` (ASABE D497) at ``slip``."""
     GT = 0.88 * (1.0 - np.exp(-0.1 * Bn)) * (1.0 - np.exp(-7.5 * slip)) + 0.04
     MRR = 1.0 / Bn + 0.04 + 0.5 * slip / np.sqrt(Bn)
@@ -35,9 +38,23 @@ def brixius_net_traction(slip: Float[np.ndarray, "*n"], Bn: float) -> Float[np.n
 
 def net_traction_peak(Bn: float) -> tuple[float, float]:
     """(slip, NT) where Brixius' net traction ratio peaks: ``dNT/ds = 0``."""
+    s_peak, nt_peak = net_traction_peaks(np.asarray(float(Bn)))
+    return float(s_peak), float(nt_peak)
+
+
+def net_traction_peaks(Bn: Float[np.ndarray, "*n"]) -> tuple[Float[np.ndarray, "*n"], Float[np.ndarray, "*n"]]:
+    """:func:`net_traction_peak` per element of ``Bn``: (slip, NT) arrays."""
+    Bn = np.asarray(Bn, dtype=np.float64)
     a = 0.88 * (1.0 - np.exp(-0.1 * Bn))
-    s_peak = float(np.log(7.5 * a * np.sqrt(Bn) / 0.5) / 7.5)
-    return s_peak, float(brixius_net_traction(np.asarray(s_peak), Bn))
+    s_peak = np.log(7.5 * a * np.sqrt(Bn) / 0.5) / 7.5
+    return s_peak, brixius_net_traction(s_peak, Bn)
+
+
+def _mobility(params: Params, Bn: Float[np.ndarray, " n"] | None, n: int) -> Float[np.ndarray, " n"]:
+    """The mobility number per sample: the mission's, else the parameter file's."""
+    if Bn is None:
+        return np.full(n, float(params.traction.Bn))
+    return np.broadcast_to(np.asarray(Bn, dtype=np.float64), (n,))
 
 
 def slip_from_force(
@@ -45,8 +62,9 @@ def slip_from_force(
     W_driven: Float[np.ndarray, " n"],
     four_wd: Bool[np.ndarray, " n"],
     params: Params,
+    Bn: Float[np.ndarray, " n"] | None = None,
 ) -> tuple[Float[np.ndarray, " n"], Bool[np.ndarray, " n"]]:
-    """Slip for a net traction force ``F_d`` on driven-axle weight ``W_driven`` (N).
+    """Slip for a net traction force ``F_d`` on driven-axle weight ``W_driven`` (N), mobility ``Bn`` per sample.
 
     Returns ``(slip, over_peak)``: ``over_peak`` marks 4WD samples whose traction ratio exceeds
     Brixius' peak (the slip is then the peak slip; the caller reduces the force and says so).
@@ -56,19 +74,20 @@ def slip_from_force(
     F_d = np.asarray(F_d, dtype=np.float64)
     W = np.asarray(W_driven, dtype=np.float64)
     nt = F_d / W
-    s_peak, nt_peak = net_traction_peak(tr.Bn)
+    bn = _mobility(params, Bn, nt.shape[0])
+    s_peak, nt_peak = net_traction_peaks(bn)
     # field: bisection on the rising branch [0, s_peak]
     lo = np.zeros_like(nt)
-    hi = np.full_like(nt, s_peak)
+    hi = s_peak.copy()
     target = np.minimum(nt, nt_peak)
     for _ in range(60):  # 2^-60 of the bracket: exact to float64
         mid = 0.5 * (lo + hi)
-        above = brixius_net_traction(mid, tr.Bn) > target
+        above = brixius_net_traction(mid, bn) > target
         hi = np.where(above, mid, hi)
         lo = np.where(above, lo, mid)
     s_field = 0.5 * (lo + hi)
-    nt0 = -1.0 / tr.Bn
-    slope0 = 7.5 * 0.88 * (1.0 - np.exp(-0.1 * tr.Bn)) - 0.5 / np.sqrt(tr.Bn)
+    nt0 = -1.0 / bn
+    slope0 = 7.5 * 0.88 * (1.0 - np.exp(-0.1 * bn)) - 0.5 / np.sqrt(bn)
     s_field = np.where(nt < nt0, (nt - nt0) / slope0, s_field)
     s_road = nt / tr.k_slip_road
     four_wd = np.asarray(four_wd, dtype=bool)
@@ -77,12 +96,18 @@ def slip_from_force(
     return slip, over_peak
 
 
-def eta_te(slip: Float[np.ndarray, " n"], four_wd: Bool[np.ndarray, " n"], params: Params) -> Float[np.ndarray, " n"]:
+def eta_te(
+    slip: Float[np.ndarray, " n"],
+    four_wd: Bool[np.ndarray, " n"],
+    params: Params,
+    Bn: Float[np.ndarray, " n"] | None = None,
+) -> Float[np.ndarray, " n"]:
     """The 'true' traction efficiency of seed Eq. (6): the soil model in 4WD, 1 in 2WD."""
     tr = params.traction
     s = np.asarray(slip, dtype=np.float64)
     if params.sim.soil == "brixius":
-        te = np.asarray(brixius_traction_efficiency(s, tr.Bn), dtype=np.float64)
+        bn = jnp.asarray(_mobility(params, Bn, s.shape[0]))
+        te = np.asarray(brixius_traction_efficiency(s, bn), dtype=np.float64)
     else:
         te = np.asarray(traction_efficiency(s, tr.E, tr.F, tr.G, tr.H), dtype=np.float64)
     return np.where(np.asarray(four_wd, dtype=bool), te, 1.0)
