@@ -18,4 +18,5 @@ SUITES = (
     "modes",
     "ingest",
     "calibrate",
+    "accuracy",
 )
