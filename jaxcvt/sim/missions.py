@@ -309,10 +309,10 @@ def _drawbar_rep(rng: np.random.Generator, setup: Setup, ramp_s: float, heading:
     tractor until its slip nears 50 %, then stop.
 
     The test is driven by the slip, as the steady-state procedure of the seed's [12] is: the slip follows a
-    rising path to 42-48 % (below the soil's peak, about 51 % at ``BN_DRAWBAR``) with a 0.5-1.5 Hz rope
-    oscillation and slow surges, and the force is what Brixius' net traction gives there (``F = NT(s) W``,
-    W the driven weight plus 10 % of the pull). Near the peak the force flattens and the slip swings, as in
-    Fig. B1b.
+    rising path to 42-48 % with slow surges (3 %), below the soil's peak (about 51 % at ``BN_DRAWBAR``) and
+    inside Eq. (6)'s domain, and the force is what Brixius' net traction gives there (``F = NT(s) W``, W the
+    driven weight plus 10 % of the pull), with the rope's 0.5-1.5 Hz oscillation (1.5 kN + 3 %) on top, held
+    under the soil's peak. Near the peak the force flattens and the slip swings, as in Fig. B1b.
     """
     V_set = units.kmh_to_m_s(5.0)
     n_acc, n_ramp, n_stop = int(4 * FS), int(ramp_s * FS), int(2 * FS)
@@ -321,12 +321,15 @@ def _drawbar_rep(rng: np.random.Generator, setup: Setup, ramp_s: float, heading:
     s_top = 0.42 + 0.06 * rng.random()
     rise = np.concatenate([np.zeros(n_acc), np.linspace(0, 1, n_ramp) ** 1.6, np.linspace(1, 0, n_stop) ** 2])
     s_path = 0.01 + (s_top - 0.01) * rise
-    s_path = s_path * (1 + 0.05 * _noise(rng, n, 0.5, 1.5) + 0.04 * _noise(rng, n, 0.02, 0.3))
-    s_peak = float(net_traction_peaks(np.asarray(BN_DRAWBAR))[0])
-    s_path = np.clip(s_path, 0.0, s_peak - 0.01)
-    nt = brixius_net_traction(s_path, BN_DRAWBAR)
+    s_path = s_path * (1 + 0.03 * _noise(rng, n, 0.02, 0.3))  # slow surges
+    s_peak, nt_peak = (float(x) for x in net_traction_peaks(np.asarray(BN_DRAWBAR)))
+    s_path = np.clip(s_path, 0.0, min(s_peak - 0.01, 0.49))  # inside Eq. (6)'s domain (slip up to 0.5)
+    nt = np.maximum(brixius_net_traction(s_path, BN_DRAWBAR), 0.0)
     W = setup.mass * G_ACC
-    F = np.maximum(nt, 0.0) * W / (1.0 - 0.10 * np.maximum(nt, 0.0))  # W_driven includes 10 % of the pull
+    F = nt * W / (1.0 - 0.10 * nt)  # W_driven includes 10 % of the pull
+    # braking tractor and rope: 0.5-1.5 Hz on the force, never above the soil's peak (the slip then swings)
+    F = F + (1.5e3 + 0.03 * F) * _noise(rng, n, 0.5, 1.5)
+    F = np.clip(F, 0.0, 0.999 * nt_peak * W / (1.0 - 0.10 * nt_peak))
     F[:n_acc] *= np.linspace(0, 1, n_acc)
     pull = _Seg(
         V,
