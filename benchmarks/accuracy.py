@@ -154,7 +154,8 @@ def _season(tmp: Path, params: Any, table_path: Path, minutes: float) -> dict[st
     res = run_fleet([str(folder)], tmp / "maps", params=params.source, tables=table_path, figures=False, progress=False)
     if res.maps_path is None:
         raise RuntimeError(f"jaxcvt map wrote no maps: {res.rows}")
-    g = read_maps_h5(res.maps_path)["fleet"]
+    data = read_maps_h5(res.maps_path)
+    g = data["fleet"]
     modes = ("field_pass", "headland", "transport", "idle", "undetected")
     t = np.asarray(g["mode_time"], np.float64)
     moving = t[[0, 1, 2, 4]].sum()
@@ -180,11 +181,9 @@ def _season(tmp: Path, params: Any, table_path: Path, minutes: float) -> dict[st
         w = n_sfc * mask * np.isfinite(sfc)
         return float(np.nansum(np.where(w > 0, sfc * w, 0.0)) / w.sum()) if w.sum() > 0 else None
 
-    curves = g["traction_curves"]
-    key = next(iter(k for k in curves if k.endswith("V") or k == "V"))
-    prefix = key[:-1]
-    V = np.asarray(curves[prefix + "V"]) * 3.6
-    F_ideal, F_model = np.asarray(curves[prefix + "F_ideal"]), np.asarray(curves[prefix + "F_model"])
+    curves = next(d["traction_curves"] for d in data.values() if "traction_curves" in d)  # the machine's group
+    V = np.asarray(curves["V"]) * 3.6
+    F_ideal, F_model = np.asarray(curves["F_ideal"]), np.asarray(curves["F_model"])
     band = (V >= 6.0) & (V <= 9.0) & np.isfinite(F_model)
     return {
         "minutes": minutes,
