@@ -8,7 +8,7 @@ are written by python-can's ``BLFWriter`` (its file header, containers and compr
 CAN_MESSAGE objects packed by NumPy instead of one ``Message`` at a time.
 
 Each figure runs one command in a fresh interpreter and reads that process's peak resident set
-(``ru_maxrss``):
+(``VmHWM``):
 
 * ``drawbar_10h_*``: ``jaxcvt drawbar LOG10H --stream on`` (bounded memory, two passes);
 * ``decode_raw_10h_*``: ``jaxcvt decode LOG10H --raw`` (streamed to Parquet row groups);
@@ -124,10 +124,15 @@ def tile_log(src: Path, dst: Path, copies: int, period_s: float = 3600.0) -> Pat
 
 
 def measure(argv: list[str]) -> dict[str, Any]:
-    """Run ``jaxcvt ARGV`` in a fresh interpreter: wall time and its peak RSS (MiB)."""
+    """Run ``jaxcvt ARGV`` in a fresh interpreter: wall time and its peak RSS (MiB).
+
+    The peak is the child's ``VmHWM`` (its own address space's high-water mark): ``ru_maxrss``
+    survives ``fork`` and ``exec`` on Linux, so a child would report this process's peak when larger.
+    """
     code = (
-        "import resource, sys\nfrom jaxcvt.cli import main\nrc = main(sys.argv[1:])\n"
-        "print('PEAK_RSS_KB', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr)\nsys.exit(rc)\n"
+        "import sys\nfrom jaxcvt.cli import main\nrc = main(sys.argv[1:])\n"
+        "hwm = next(l for l in open('/proc/self/status') if l.startswith('VmHWM'))\n"
+        "print('PEAK_RSS_KB', hwm.split()[1], file=sys.stderr)\nsys.exit(rc)\n"
     )
     env = {**os.environ, "JAX_PLATFORMS": os.environ.get("JAX_PLATFORMS", "cpu")}
     t0 = time.perf_counter()
