@@ -251,3 +251,29 @@ def test_cli_drawbar_and_map_reports(browser, tmp_path, default_table, monkeypat
     assert rc == 3
     doc = check_report(browser, maps / "report.html", maps / "report.json", tmp_path / "shots")
     assert doc["files_failed"] == 1 and "broken.blf" in doc["bad_files"][0]["file"]
+
+
+def test_cli_calibration_report(browser, tmp_path, cache_dir):
+    """``jaxcvt calibrate`` on a short simulated pull: its report.html beside my.toml, every headline from
+    report.json (each session's Med and IQR before and after, the parameters' prior and fitted values)."""
+    import re
+
+    from jaxcvt.cli import main
+
+    text = (Path(__file__).resolve().parent.parent / "tables" / "default.toml").read_text()
+    for key, value in (("n_T", 41), ("n_omega", 41), ("n_lam_half", 40)):
+        text = re.sub(rf"(?m)^{key} = \S+", f"{key} = {value}", text)
+    small = tmp_path / "small.toml"
+    small.write_text(text)
+    sim = tmp_path / "RT1"
+    assert main(["simulate", "--mission", "RT1", "--minutes", "0.5", "--seed", "3", "--out", str(sim)]) == 0
+    out = tmp_path / "cal" / "my.toml"
+    argv = ["calibrate", str(sim / "RT1.blf"), "--measured", str(sim / "RT1.wft.csv"), "--params", str(small)]
+    rc = main([*argv, "--cache", str(cache_dir), "--out", str(out)])
+    assert rc == 0
+    doc = check_report(browser, out.parent / "report.html", out.parent / "report.json", tmp_path / "shots")
+    html = (out.parent / "report.html").read_text()
+    for when in ("before", "after"):
+        for stat in ("med", "iqr"):
+            assert f'data-key="files/0/{when}/{stat}_N"' in html
+    assert set(doc["parameters"]) == set(doc["params"]) and doc["params"]

@@ -127,7 +127,17 @@ def calibrate_handler(args: argparse.Namespace) -> int:
             report,
             figures,
             prov,
-            headlines=[("samples", "samples at 2 Hz", "-", 0), ("calibrate_s", "fit time", "s", 1)],
+            headlines=[
+                ("samples", "samples at 2 Hz", "-", 0),
+                ("calibrate_s", "fit time", "s", 1),
+                # each session's force error before and after the fit (seed Table 7's Med and IQR)
+                *(
+                    (f"files/{i}/{when}/{stat}_N", f"{Path(f['log']).name}: {stat.upper()} {when}", "kN", 2)
+                    for i, f in enumerate(doc["files"])
+                    for when in ("before", "after")
+                    for stat in ("med", "iqr")
+                ),
+            ],
             captions={"calibrate_residuals": "force error against speed and force, before and after the fit"},
         )
     finally:

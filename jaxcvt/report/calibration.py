@@ -1,16 +1,16 @@
 """The hook for ``jaxcvt calibrate``'s report: its JSON and its figures in, a page section (or a page) out.
 
-``jaxcvt calibrate`` does not exist yet. When it lands, its command writes its own JSON (say
-``DIR/calibration.json``) and matplotlib figures, then calls::
+``jaxcvt calibrate`` (jaxcvt/commands/calibrate.py) writes its own JSON (``DIR/calibrate.json``,
+docs/calibrate.md) and matplotlib figures, then calls::
 
     from jaxcvt.report import Provenance, write_calibration_report
 
     prov = Provenance.from_params("calibration", params)
     prov.add_input(log, "log")
     write_calibration_report(out_dir, calibration_json, figures, prov,
-                             headlines=[("rmse_before_N", "force RMSE before", "kN", 2),
-                                        ("rmse_after_N", "force RMSE after", "kN", 2)],
-                             captions={"fit": "measured and modelled force before and after the fit"})
+                             headlines=[("files/0/before/med_N", "Med before", "kN", 2),
+                                        ("files/0/after/med_N", "Med after", "kN", 2)],
+                             captions={"calibrate_residuals": "force error before and after the fit"})
 
 which writes ``DIR/report.html`` and ``DIR/report.json`` (its JSON plus ``provenance``). The
 same section goes into another page with :func:`calibration_section` (the demo's combined
