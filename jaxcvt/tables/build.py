@@ -60,6 +60,7 @@ class BuildReport:
     n_devices: int = 1
     dtype: str = "float32"
     solve_cpu_s: float = math.nan
+    n_float64_pass: int = 0
     mean_iterations: float = math.nan
     lane_use: float = math.nan
 
@@ -86,6 +87,7 @@ class BuildReport:
             # CPU seconds per wall second during the solve (compile included): how much of the cores it used
             "cores_used": self.solve_cpu_s / self.solve_s if self.solve_s > 0 else math.nan,
             "mean_iterations": self.mean_iterations,
+            "n_float64_pass": self.n_float64_pass,
             "lane_use": self.lane_use,
         }
 
@@ -213,6 +215,51 @@ def _root_attrs(
     }
 
 
+#: The float64 pass solves its points in chunks of this many (a few compiled shapes per build).
+_STRAGGLER_CHUNK = 1024
+
+
+class _Float64Pass:
+    """The points a float32 solve leaves unconverged (about 0.01 %, at the pinion's standstill, where one
+    ulp of flicker in an efficiency moves omega_pin by more than the tolerance: docs/model.md section 8)
+    solved again from scratch in float64 with the same solver, and stored rounded to float32."""
+
+    def __init__(self, params: Params, lossless: bool, nets_dir: str | Path | None, planetary_losses: str | None):
+        self.args = (params, lossless, nets_dir, planetary_losses)
+        self.solver: GridSolver | None = None
+        self.n_points = 0
+        self.n_converged = 0
+
+    def _solver(self) -> GridSolver:
+        if self.solver is None:
+            params, lossless, nets_dir, planetary_losses = self.args
+            jd = to_device_dtype("float64")  # switches JAX's x64 mode on (as check 7 does)
+            nets = None if lossless else load_nets(nets_dir, dtype=jd)
+            model = make_model(params, nets, dtype=jd, lossless=lossless, planetary_losses=planetary_losses)
+            self.solver = GridSolver(model, STEPPER, batch_size=256, max_iter=params.grid.max_iter)
+        return self.solver
+
+    def apply(self, block: BlockResult, axes: GridAxes, stage_index: int) -> None:
+        f = block.fields
+        bad = ~f["converged"]
+        n = int(np.count_nonzero(bad))
+        if n == 0:
+            return
+        iT, iW, iL = np.nonzero(bad)
+        f32 = f["omega_pin"].dtype
+        # the stored table's own inputs (its axes in its dtype), solved in float64
+        inputs = [
+            a.astype(f32).astype(np.float64) for a in (axes.T_ice[block.t0 + iT], axes.omega_ice[iW], axes.lam[iL])
+        ]
+        n_pad = -(-n // _STRAGGLER_CHUNK) * _STRAGGLER_CHUNK
+        T, W, L = (np.concatenate([a, np.full(n_pad - n, a[0])]) for a in inputs)
+        res = self._solver().solve(T, W, L, np.full(n_pad, stage_index, np.int32))
+        for name, v in res.items():
+            f[name][bad] = v[:n].astype(f[name].dtype)
+        self.n_points += n
+        self.n_converged += int(np.count_nonzero(res["converged"][:n]))
+
+
 def _solve_forward(
     writer: TableWriter,
     solver: GridSolver,
@@ -220,6 +267,7 @@ def _solve_forward(
     stage_attrs: list[dict[str, Any]],
     block_points: int,
     progress: bool,
+    float64_pass: _Float64Pass | None = None,
 ) -> tuple[_Tally, float]:
     """Solve every stage block by block into the forward datasets; returns the tally and the writer's busy time."""
     tally = _Tally()
@@ -238,7 +286,10 @@ def _solve_forward(
                 on_block=bar.update,
             )
             descending = {int(a["number"]): a["sweep"] == "descending" for a in stage_attrs}
+            index = {int(a["number"]): int(a["index"]) for a in stage_attrs}
             for block in blocks:
+                if float64_pass is not None:
+                    float64_pass.apply(block, axes, index[block.stage])
                 # bit 512 on the folds of omega_pin along the sweep (docs/model.md#light-overrun-near-geared-neutral)
                 block.fields["limits"] = fold_bits(block.fields, descending[block.stage])
                 tally.add(block.fields)
@@ -294,7 +345,8 @@ def build_tables(
         stage_attrs=stage_attrs,
         compression=compression,
     ) as writer:
-        tally, write_s = _solve_forward(writer, solver, axes, stage_attrs, block_points, progress)
+        straggle = _Float64Pass(params, lossless, nets_dir, planetary_losses) if dtype == "float32" else None
+        tally, write_s = _solve_forward(writer, solver, axes, stage_attrs, block_points, progress, straggle)
         t_inv = time.perf_counter()
         _write_inverse(writer, stage_attrs, axes, tally.omega_pin_max, params.grid.omega_pin_step, progress)
         inverse_s = time.perf_counter() - t_inv
@@ -307,6 +359,8 @@ def build_tables(
                 "second_pass_share": stats.n_second_pass / max(stats.n_points, 1),
                 "solve_s": stats.solve_s,
                 "compile_s": stats.compile_s,
+                "float64_pass_points": np.int64(straggle.n_points if straggle else 0),
+                "float64_pass_converged": np.int64(straggle.n_converged if straggle else 0),
                 "build_s": time.perf_counter() - t_build,
                 **{f"count_{name}": np.int64(c) for name, c in tally.named_counts().items()},
             }
@@ -328,6 +382,7 @@ def build_tables(
         solve_cpu_s=stats.solve_cpu_s,
         mean_iterations=stats.point_iterations / max(stats.n_points, 1),
         lane_use=stats.point_iterations / stats.lane_steps if stats.lane_steps else math.nan,
+        n_float64_pass=straggle.n_points if straggle else 0,
     )
 
 
