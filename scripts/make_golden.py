@@ -8,7 +8,10 @@ the solver change on purpose; ``tests/test_tables_golden.py`` rebuilds the table
 Sampling (fixed seed): per stage, points spread over the grid, a share of pressure-limited points,
 points at both ends of the sweep (the shifts) and overrun points (T_ice < 0). Points at the
 pinion's standstill (|omega_pin| < 1 rad/s, bit 32) and bit-256 points are left out: float32
-resolves them only to ~1e-4 relative, so they would test rounding, not the model.
+resolves them only to ~1e-4 relative, so they would test rounding, not the model. Only converged
+points are sampled: an unconverged point stops wherever the iteration cap leaves it, so its values
+are not a solution to reproduce, and a float32 build solves those points again in float64
+(docs/tables.md, 'How the grid is solved'), which moves them by design.
 """
 
 from __future__ import annotations
@@ -45,7 +48,7 @@ def sample_points(path: Path, n_total: int, seed: int) -> list[dict[str, object]
         for k in range(1, K + 1):
             g = t.stage(k)
             f = {name: g[name][...] for name in (*FLOATS, *EXACT)}
-            ok = ((f["limits"] & (BACKWARDS | MODE_MISMATCH)) == 0) & (np.abs(f["omega_pin"]) >= 1.0)
+            ok = ((f["limits"] & (BACKWARDS | MODE_MISMATCH)) == 0) & (np.abs(f["omega_pin"]) >= 1.0) & f["converged"]
             T = t.T_ice[:, None, None]
             lam_idx = np.arange(t.lam.size)[None, None, :]
             sa = t.stage_attrs(k)
