@@ -20,7 +20,7 @@ from jaxcvt.errors import TableError
 from jaxcvt.tables.engine import GridSolver, iter_stage_blocks
 from jaxcvt.tables.grid import grid_axes, lam_axis, omega_pin_axis
 from jaxcvt.tables.inverse import NOT_MONOTONE, STAGE_OVERLAP, combine_stages, fold_bits, fold_mask, invert_stage
-from jaxcvt.tables.store import INVERSE_FIELDS, STAGE_FIELDS, TableWriter, open_tables
+from jaxcvt.tables.store import INVERSE_FIELDS, STAGE_FIELDS, TableWriter, open_tables, solver_code
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -300,7 +300,7 @@ def _write_synthetic(path: Path, *, commit: bool = True) -> TableWriter:
     T, W, lam = np.linspace(-100, 1000, 4), np.linspace(80, 240, 3), lam_axis(2)
     root = {"format": "jaxcvt-tables", "format_version": np.int32(1), "jaxcvt_version": "test", "params_toml": "x=1",
             "params_sha256": "ab" * 32, "dtype": "float32", "toll": 1e-6, "max_iter": np.int32(100),
-            "lossless": False, "created_utc": "2026-01-01T00:00:00Z"}  # fmt: skip
+            "lossless": False, "created_utc": "2026-01-01T00:00:00Z", "solver_code": solver_code()}  # fmt: skip
     stage_attrs = [{"member": "carrier", "tau": np.nan, "k": 0.5, "lam_start": 1.0, "lam_end": -1.0,
                     "sweep": "descending", "index": 0}]  # fmt: skip
     w = TableWriter(path, T_ice=T, omega_ice=W, lam=lam, float_dtype=np.float32, root_attrs=root,
