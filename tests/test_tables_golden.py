@@ -20,7 +20,9 @@ from jaxcvt.config import load_params
 from jaxcvt.tables.build import build_or_load_cached
 from jaxcvt.tables.checks import run_checks
 from jaxcvt.tables.info import table_info
-from jaxcvt.tables.store import open_tables
+from jaxcvt.tables.inverse import combine_stages, invert_block, invert_stage
+from jaxcvt.tables.store import INVERSE_FIELDS, open_tables
+from jaxcvt.transmission.flags import NOT_MONOTONE
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT = ROOT / "tables" / "default.toml"
@@ -94,6 +96,37 @@ def _assert_checks(table: Path) -> None:
     r3 = results[3].figures
     assert r3["violations"] == 0 and r3["fold_driving"] == 0 and r3["fold_share"] <= 1e-4, results[3].detail
     assert all(w.split(" at ")[1].startswith("stage 1:") for w in r3["fold_where"]), results[3].detail
+
+
+def test_inverse_of_the_build_is_the_stage_by_stage_rules_bit_for_bit(default_table: Path) -> None:
+    """invert_block (what the build runs) against combine_stages(invert_stage) on the full default
+    table's stage data, rows of 8 as the build reads them: every light-overrun block (bit 512 cells,
+    the first lam along the sweep kept) and a spread of the others; the stored /inverse is its result."""
+    with open_tables(default_table, load_params(DEFAULT)) as t:
+        targets = t.h5["inverse"]["omega_pin"][...]
+        nT = t.T_ice.size
+        starts = sorted({*range(0, nT, 8 * 4), *(t0 for t0 in range(0, nT, 8) if t.T_ice[t0] < 0)})
+        n_fold_cells = 0
+        for t0 in starts:
+            stages = []
+            for k in range(1, t.n_stages + 1):
+                g = t.stage(k)
+                blk = {n: g[n][t0 : t0 + 8] for n in ("omega_pin", "T_pin", "eta_total", "p", "converged", "limits")}
+                lam = t.lam
+                if t.stage_attrs(k)["sweep"] == "descending":
+                    blk = {n: v[..., ::-1] for n, v in blk.items()}
+                    lam = lam[::-1]
+                stages.append((blk["omega_pin"], blk, lam))
+            old = combine_stages([invert_stage(w, f, lam, targets) for w, f, lam in stages])
+            new = invert_block(stages, targets)
+            assert set(new) == set(old) == set(INVERSE_FIELDS)
+            for name in INVERSE_FIELDS:
+                assert new[name].dtype == old[name].dtype and new[name].shape == old[name].shape, name
+                assert new[name].tobytes() == old[name].tobytes(), (name, t0)
+                stored = t.h5["inverse"][name][t0 : t0 + 8]
+                np.testing.assert_array_equal(stored, new[name].astype(stored.dtype), err_msg=f"{name} rows {t0}+")
+            n_fold_cells += int(np.count_nonzero(new["limits"] & NOT_MONOTONE))
+        assert n_fold_cells > 0  # the light-overrun folds were among the blocks compared
 
 
 def test_full_default_table_passes_every_check(default_table: Path) -> None:

@@ -31,7 +31,7 @@ from jaxcvt.hydro.snn import load_nets
 from jaxcvt.tables.dtypes import DEFAULT_TABLE_DTYPE
 from jaxcvt.tables.engine import BlockResult, GridSolver, iter_stage_blocks, to_device_dtype
 from jaxcvt.tables.grid import GridAxes, grid_axes, omega_pin_axis
-from jaxcvt.tables.inverse import combine_stages, fold_bits, invert_stage
+from jaxcvt.tables.inverse import fold_bits, invert_block
 from jaxcvt.tables.store import FORMAT, FORMAT_VERSION, TableWriter, expected_digest, open_tables, solver_code
 from jaxcvt.transmission.flags import limit_names
 from jaxcvt.transmission.layout import resolve_stages
@@ -418,8 +418,8 @@ def _write_inverse(
             if attrs["sweep"] == "descending":
                 blk = {k: v[..., ::-1] for k, v in blk.items()}
                 lam = lam[::-1]
-            per_stage.append(invert_stage(blk["omega_pin"], blk, lam, targets))
-        writer.write_inverse_block(t0, combine_stages(per_stage))
+            per_stage.append((blk["omega_pin"], blk, lam))
+        writer.write_inverse_block(t0, invert_block(per_stage, targets))
 
 
 @contextlib.contextmanager

@@ -21,6 +21,10 @@ interpolation onto a uniform pinion-speed axis. Rules (``docs/tables.md``):
 
 Everything is vectorised with NumPy over a block of rows: the curves of all rows are made one
 ascending sequence by offsetting each row, so one ``searchsorted`` brackets every node.
+:func:`invert_stage` and :func:`combine_stages` state the rules stage by stage on every node;
+the build uses :func:`invert_block`, the same result bit for bit (tested on a full table) at a
+fraction of the work: one ``searchsorted`` per curve point rather than per node, and the
+interpolation only at the nodes the winning stage covers.
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ from jaxtyping import Float
 
 from jaxcvt.transmission.flags import LIMIT_BITS, NOT_MONOTONE, STAGE_OVERLAP
 
-__all__ = ["NOT_MONOTONE", "STAGE_OVERLAP", "combine_stages", "fold_bits", "fold_mask", "invert_stage"]
+__all__ = ["NOT_MONOTONE", "STAGE_OVERLAP", "combine_stages", "fold_bits", "fold_mask", "invert_block", "invert_stage"]
 
 
 def fold_mask(omega_pin: Float[np.ndarray, "... nS"], free: np.ndarray) -> np.ndarray:
@@ -157,3 +161,90 @@ def combine_stages(per_stage: Sequence[Mapping[str, np.ndarray]]) -> dict[str, n
         n_cover += cov
     limits = np.where(n_cover > 1, limits | STAGE_OVERLAP, limits).astype(np.int32)
     return {**out, "stage": stage, "converged": converged, "limits": limits}
+
+
+def _brackets(
+    omega_pin: Float[np.ndarray, "rows nS"], targets: Float[np.ndarray, " nP"]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The running maximum, the bracket index ``j`` (rows, nP) and ``covered`` of :func:`invert_stage`.
+
+    ``j`` comes out of the same offset comparisons as there, bit for bit, but the search runs the
+    other way: each curve point finds how many nodes of its row lie strictly below it (the row's
+    nodes are sorted), and a node's bracket is the count of its row's points at or below it, a
+    cumulative histogram of those positions.
+    """
+    n_rows, nS = omega_pin.shape
+    nP = targets.size
+    w = np.asarray(omega_pin, dtype=np.float64)
+    env = np.maximum.accumulate(np.where(np.isfinite(w), w, -np.inf), axis=1)
+    finite = np.isfinite(env)
+    hi = env[:, -1]
+    lo = np.where(np.isfinite(hi), np.min(np.where(finite, env, np.inf), axis=1), np.inf)
+    any_finite = bool(finite.any())
+    base = float(np.min(env, where=finite, initial=np.inf)) if any_finite else 0.0
+    span = float(np.max(env, where=finite, initial=-np.inf)) - base if any_finite else 0.0
+    offset = 2.0 * (span + float(np.abs(targets).max(initial=0.0)) + abs(base)) + 2.0
+    row_off = np.arange(n_rows, dtype=np.float64)[:, None] * offset
+    shifted = np.where(finite, env - base, -0.5 * offset) + row_off
+    q = (targets[None, :] - base) + row_off
+    below = np.searchsorted(q.ravel(), shifted.ravel(), side="left").reshape(n_rows, nS)
+    below -= np.arange(n_rows)[:, None] * nP  # nodes of the row strictly below the point: 0..nP
+    hist = np.bincount((below + np.arange(n_rows)[:, None] * (nP + 1)).ravel(), minlength=n_rows * (nP + 1))
+    j = np.cumsum(hist.reshape(n_rows, nP + 1)[:, :nP], axis=1) - 1
+    j = np.clip(j, 0, nS - 2)
+    covered = (targets[None, :] >= lo[:, None]) & (targets[None, :] <= hi[:, None]) & np.isfinite(hi)[:, None]
+    return env, j, covered
+
+
+def invert_block(
+    stages: Sequence[tuple[Float[np.ndarray, "... nS"], Mapping[str, np.ndarray], Float[np.ndarray, " nS"]]],
+    targets: Float[np.ndarray, " nP"],
+) -> dict[str, np.ndarray]:
+    """``combine_stages([invert_stage(*s, targets) for s in stages])``, bit for bit, with less work.
+
+    Each stage is ``(omega_pin, fields, lam_sweep)`` in sweep order along the last axis, as for
+    :func:`invert_stage`. Every stage's coverage is found on every node (bit 64 needs it), but the
+    interpolation runs only where a stage is the lowest one covering the node.
+    """
+    lead = stages[0][0].shape[:-1]
+    nP = targets.size
+    n_nodes = int(np.prod(lead, dtype=np.int64)) * nP
+    stage = np.zeros(n_nodes, dtype=np.uint8)
+    n_cover = np.zeros(n_nodes, dtype=np.int32)
+    out = {name: np.full(n_nodes, np.nan) for name in ("T_pin", "lam", "eta_total", "p")}
+    converged = np.zeros(n_nodes, dtype=bool)
+    limits = np.zeros(n_nodes, dtype=np.int32)
+    for k, (omega_pin, fields, lam_sweep) in enumerate(stages, start=1):
+        nS = omega_pin.shape[-1]
+        env, j, covered = _brackets(np.reshape(omega_pin, (-1, nS)), targets)
+        cov = covered.ravel()
+        n_cover += cov
+        sel = np.flatnonzero(cov & (stage == 0))
+        stage[sel] = k
+        rows, node = np.divmod(sel, nP)
+        j0 = j.ravel()[sel]
+        j1 = j0 + 1
+        t = targets[node]
+        e0, e1 = env[rows, j0], env[rows, j1]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            frac = np.where(e1 > e0, (t - e0) / (e1 - e0), 0.0)
+        frac = np.clip(frac, 0.0, 1.0)
+        lam0, lam1 = lam_sweep[j0], lam_sweep[j1]
+        out["lam"][sel] = lam0 + frac * (lam1 - lam0)
+        for name in _FLOAT_FIELDS:
+            v = np.reshape(fields[name], (-1, nS))
+            v0 = v[rows, j0].astype(np.float64)
+            v1 = v[rows, j1].astype(np.float64)
+            out[name][sel] = v0 + frac * (v1 - v0)
+        conv = np.reshape(fields["converged"], (-1, nS))
+        lim = np.reshape(fields["limits"], (-1, nS))
+        at0, at1 = frac == 0.0, frac == 1.0
+        c0, c1 = conv[rows, j0].astype(bool), conv[rows, j1].astype(bool)
+        l0, l1 = lim[rows, j0].astype(np.int32), lim[rows, j1].astype(np.int32)
+        converged[sel] = np.where(at0, c0, np.where(at1, c1, c0 & c1))
+        limits[sel] = np.where(at0, l0, np.where(at1, l1, l0 | l1))
+    limits = np.where(n_cover > 1, limits | STAGE_OVERLAP, limits).astype(np.int32)
+    shape = (*lead, nP)
+    res = {name: v.reshape(shape) for name, v in out.items()}
+    res.update(stage=stage.reshape(shape), converged=converged.reshape(shape), limits=limits.reshape(shape))
+    return res
