@@ -209,7 +209,8 @@ def test_brixius_soil_option(params):
     prof = make_mission("FT1", params, minutes=0.4, seed=13)
     a, b = forward(prof, params), forward(prof, pb)
     mov = b["solved"] & b["four_wd"]
-    te = np.asarray(brixius_traction_efficiency(b["slip"], params.traction.Bn))
+    # the mission's own soil (a field mission carries its mobility number per sample, docs/sim.md "Soil")
+    te = np.asarray(brixius_traction_efficiency(b["slip"], prof.Bn))
     P_axle = b["T_pin"] * b["omega_pin"] * params.driveline.eta_m**params.driveline.n_gears_4wd
     np.testing.assert_allclose((b["F_d"] * b["V_grd"])[mov], (te * P_axle)[mov], rtol=1e-9, atol=1e-6)
     ok = mov & ~a["reduced"] & ~b["reduced"] & (a["F_d"] > 20e3)
