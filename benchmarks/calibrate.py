@@ -13,7 +13,6 @@ programs already held them); ``jacobian_s``: the time spent in the exact Jacobia
 
 from __future__ import annotations
 
-import re
 import tempfile
 import time
 from pathlib import Path
@@ -33,20 +32,6 @@ FREE = (
     "driveline.eta_m",
     "parasitic.beta_0",
 )
-TRUE_EDITS = (
-    ("vol_u1 = 1.0", "vol_u1 = 1.6"),
-    ("vol_u2 = 1.0", "vol_u2 = 1.6"),
-    ("mec_u1 = 1.0", "mec_u1 = 1.3"),
-    ("mec_u2 = 1.0", "mec_u2 = 1.3"),
-    ("eta_gw = 0.97 ", "eta_gw = 0.955 "),
-    ("beta_0 = 5063 ", "beta_0 = 7088.2 "),
-)
-
-
-def _coarse(text: str) -> str:
-    for key, value in (("n_T", 41), ("n_omega", 41), ("n_lam_half", 40)):
-        text = re.sub(rf"(?m)^{key} = \S+", f"{key} = {value}", text)
-    return text
 
 
 def run(quick: bool = False) -> dict[str, Any]:
@@ -54,6 +39,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     from jaxcvt.calibrate import enable_compilation_cache
     from jaxcvt.calibrate.fit import fit, load_session
     from jaxcvt.calibrate.sensitivity import sensitivity
+    from jaxcvt.calibrate.space import coarse_grid_text, known_answer_text
     from jaxcvt.config import DEFAULT_PARAMS_PATH, load_params, load_params_text
     from jaxcvt.sim.run import simulate
     from jaxcvt.tables.build import build_or_load_cached
@@ -62,11 +48,8 @@ def run(quick: bool = False) -> dict[str, Any]:
     warm_cache = any(cache.iterdir())
     minutes = 2.0 if quick else 10.0
     text = DEFAULT_PARAMS_PATH.read_text()
-    true_text = text
-    for old, new in TRUE_EDITS:
-        true_text = true_text.replace(old, new)
-    true_params = load_params_text(true_text, "true machine")
-    prior = load_params_text(_coarse(text), "default machine, coarse grid")
+    true_params = load_params_text(known_answer_text(text), "true machine")
+    prior = load_params_text(coarse_grid_text(text), "default machine, coarse grid")
     table = build_or_load_cached(prior, CACHE, progress=False)
     with tempfile.TemporaryDirectory() as tmp:
         runs = []

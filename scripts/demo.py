@@ -35,18 +35,6 @@ def _done(t0: float, what: str) -> None:
     print(f"   {what} ({time.perf_counter() - t0:.1f} s)", flush=True)
 
 
-#: The "true" machine of the demo's calibration: leakage scale 1.6, mechanical loss scale 1.3, eta_gw 0.955,
-#: precharge beta_0 +40 % (docs/calibrate.md#a-known-answer).
-TRUE_EDITS = (
-    ("vol_u1 = 1.0", "vol_u1 = 1.6"),
-    ("vol_u2 = 1.0", "vol_u2 = 1.6"),
-    ("mec_u1 = 1.0", "mec_u1 = 1.3"),
-    ("mec_u2 = 1.0", "mec_u2 = 1.3"),
-    ("eta_gw = 0.97 ", "eta_gw = 0.955 "),
-    ("beta_0 = 5063 ", "beta_0 = 7088.2 "),
-)
-
-
 def _calibration(params: Any, table_path: Path, out: Path, minutes: float, seed: int) -> tuple[dict, Any]:
     """Step 6: simulate FT1, FD1, RT1 (training) and FT2 (test) with the true machine, fit the default
     machine to the training missions, estimate the test mission before and after; the report section."""
@@ -58,16 +46,13 @@ def _calibration(params: Any, table_path: Path, out: Path, minutes: float, seed:
     from jaxcvt.analysis.report import save_figures
     from jaxcvt.calibrate.fit import errors_at, fit, load_session
     from jaxcvt.calibrate.outputs import calibrated_text, error_figures, fit_json, fit_markdown
-    from jaxcvt.calibrate.space import flat_prior
+    from jaxcvt.calibrate.space import flat_prior, known_answer_text
     from jaxcvt.config import load_params_text
     from jaxcvt.io import write_json_atomic, write_text_atomic
     from jaxcvt.report import calibration_section
     from jaxcvt.sim.run import simulate
 
-    text = params.text
-    for old, new in TRUE_EDITS:
-        text = text.replace(old, new)
-    true_params = load_params_text(text, "true machine (demo)")
+    true_params = load_params_text(known_answer_text(params.text), "true machine (demo)")
     runs = {}
     for i, mission in enumerate(("FT1", "FD1", "RT1", "FT2")):
         simulate(mission, true_params, out / "sim", minutes=minutes, seed=seed + 100 + i)
@@ -244,7 +229,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     (out / "demo_summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
     print(
-        f"demo done in {summary['wall_s']:.0f} s: out/report.md  |  Med {j['med_N'] / 1e3:.3f} kN, "
+        f"demo done in {summary['wall_s']:.0f} s: {out / 'report.md'}  |  Med {j['med_N'] / 1e3:.3f} kN, "
         f"IQR {j['iqr_N'] / 1e3:.3f} kN, NRMSE {j['nrmse']:.3f}, AC {j['ac']:.3f}, "
         f"mean measured force {j['mean_measured_N'] / 1e3:.1f} kN"
     )

@@ -15,12 +15,12 @@ Short missions (2 minutes) and a coarse table grid keep it to a few CPU minutes.
 from __future__ import annotations
 
 import json
-import re
 import tomllib
 from pathlib import Path
 
 import pytest
 
+from jaxcvt.calibrate.space import coarse_grid_text, known_answer_text
 from jaxcvt.cli import main
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -43,28 +43,6 @@ DEFAULT_VALUES = {
 }
 
 
-def _coarse(text: str) -> str:
-    for key, value in (("n_T", 41), ("n_omega", 41), ("n_lam_half", 40)):
-        text, n = re.subn(rf"(?m)^{key} = \S+", f"{key} = {value}", text)
-        assert n == 1
-    return text
-
-
-def _true_text() -> str:
-    text = DEFAULT.read_text()
-    for old, new in (
-        ("vol_u1 = 1.0", "vol_u1 = 1.6"),
-        ("vol_u2 = 1.0", "vol_u2 = 1.6"),
-        ("mec_u1 = 1.0", "mec_u1 = 1.3"),
-        ("mec_u2 = 1.0", "mec_u2 = 1.3"),
-        ("eta_gw = 0.97 ", "eta_gw = 0.955 "),
-        ("beta_0 = 5063 ", "beta_0 = 7088.2 "),
-    ):
-        assert text.count(old) == 1, old
-        text = text.replace(old, new)
-    return text
-
-
 def _validate(log: Path, wft: Path, params: Path, cache: Path, out: Path) -> dict:
     argv = ["validate", str(log), "--params", str(params), "--cache", str(cache), "--measured", str(wft)]
     rc = main([*argv, "--out", str(out), "--bootstrap", "20"])
@@ -76,8 +54,8 @@ def _validate(log: Path, wft: Path, params: Path, cache: Path, out: Path) -> dic
 def experiment(tmp_path_factory: pytest.TempPathFactory, cache_dir: Path) -> dict:
     base = tmp_path_factory.mktemp("known")
     true_toml, small_toml = base / "true.toml", base / "small.toml"
-    true_toml.write_text(_coarse(_true_text()))
-    small_toml.write_text(_coarse(DEFAULT.read_text()))
+    true_toml.write_text(coarse_grid_text(known_answer_text(DEFAULT.read_text())))
+    small_toml.write_text(coarse_grid_text(DEFAULT.read_text()))
     runs = {}
     for mission, seed in TRAIN + TEST:
         d = base / mission

@@ -102,3 +102,21 @@ def test_loss_scale_acts_on_the_converged_efficiencies() -> None:
     np.testing.assert_allclose(s.eta_mec_u2, snn_eval(nets.eta_mec_u2, x2)[0] ** 1.3, rtol=1e-9)
     # more leakage in U1 lowers the pinion speed at the same swash, more friction in U2 the torque
     assert float(s.omega_pin) != float(s0.omega_pin) and float(s.eta_total) < float(s0.eta_total)
+
+
+def test_known_answer_machine_edits_the_default_file_or_says_why() -> None:
+    """The experiment's "true" machine: every edit lands exactly once, else a clear error (never the default
+    machine silently passing for the true one)."""
+    from jaxcvt.calibrate.space import KNOWN_ANSWER_EDITS, coarse_grid_text, known_answer_text
+    from jaxcvt.config import DEFAULT_PARAMS_PATH, load_params_text
+    from jaxcvt.errors import ConfigError
+
+    text = DEFAULT_PARAMS_PATH.read_text()
+    true = load_params_text(known_answer_text(text), "true")
+    assert true.transmission.eta_gw == 0.955
+    assert all(new in known_answer_text(text) for _, new in KNOWN_ANSWER_EDITS)
+    with pytest.raises(ConfigError, match=r"eta_gw = 0\.97"):
+        known_answer_text(text.replace("eta_gw = 0.97 ", "eta_gw = 0.96 "))
+    assert load_params_text(coarse_grid_text(text), "coarse").grid.n_T == 41
+    with pytest.raises(ConfigError, match="n_T"):
+        coarse_grid_text(text.replace("n_T = ", "# n_T = "))

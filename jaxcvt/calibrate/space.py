@@ -27,10 +27,13 @@ from jaxcvt.errors import ConfigError
 __all__ = [
     "DEFAULT_FREE",
     "FLAT_KEYS",
+    "KNOWN_ANSWER_EDITS",
     "FreeSpace",
     "apply_flat",
+    "coarse_grid_text",
     "flat_prior",
     "free_space",
+    "known_answer_text",
     "known_free_keys",
 ]
 
@@ -224,3 +227,36 @@ def edit_toml(text: str, dotted: str, value: float, comment: str = "") -> str:
             return "".join(lines)
     lines.insert(start + 1, new_line)
     return "".join(lines)
+
+
+#: The "true" machine of the known-answer experiment (docs/calibrate.md#a-known-answer): leakage scale 1.6,
+#: mechanical loss scale 1.3, eta_gw 0.955, precharge beta_0 +40 %, as edits of tables/default.toml's text.
+KNOWN_ANSWER_EDITS: tuple[tuple[str, str], ...] = (
+    ("vol_u1 = 1.0", "vol_u1 = 1.6"),
+    ("vol_u2 = 1.0", "vol_u2 = 1.6"),
+    ("mec_u1 = 1.0", "mec_u1 = 1.3"),
+    ("mec_u2 = 1.0", "mec_u2 = 1.3"),
+    ("eta_gw = 0.97 ", "eta_gw = 0.955 "),
+    ("beta_0 = 5063 ", "beta_0 = 7088.2 "),
+)
+
+
+def known_answer_text(text: str) -> str:
+    """``text`` (the default parameter file) with the known-answer machine's values; each edited line must
+    occur exactly once, or the default file has changed under the experiment."""
+    for old, new in KNOWN_ANSWER_EDITS:
+        if text.count(old) != 1:
+            raise ConfigError(
+                f"known-answer machine: {old!r} occurs {text.count(old)} times in the parameter text (expected once)"
+            )
+        text = text.replace(old, new)
+    return text
+
+
+def coarse_grid_text(text: str) -> str:
+    """``text`` with the 41 x 41 x 81 grid the calibration experiments use (a table in seconds, not minutes)."""
+    for key, value in (("n_T", 41), ("n_omega", 41), ("n_lam_half", 40)):
+        text, n = re.subn(rf"(?m)^{key} = \S+", f"{key} = {value}", text)
+        if n != 1:
+            raise ConfigError(f"coarse grid: '{key} = ...' occurs {n} times in the parameter text (expected once)")
+    return text
